@@ -1,0 +1,452 @@
+"""YAML task files → typed, validated settings.
+
+A task file is a mapping with the sections ``robot``, ``limits``, ``controller``, ``tasks``,
+``scenario``, ``sim`` and ``run``. Experiment files start with ``base: default.yaml`` and give
+only what differs: mappings are merged key by key, everything else replaces. The defaults live in
+one place, ``tasks/default.yaml``; the schema below has no defaults for tunables, so a complete
+file is the only source of every weight, gain, limit, rate and solver setting.
+
+``robot`` may be a path to a robot file (relative to the file naming it) or an inline mapping.
+Paths inside a robot section are relative to the file they are written in.
+
+Every key maps one-to-one onto a constructor keyword (``tasks.gaze`` → ``GazeTask(**…)``).
+Validation errors name the file, the dotted key path and what is allowed (:class:`ConfigError`).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from qp_gaze.errors import ConfigError
+
+PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Vec3 = tuple[Finite, Finite, Finite]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=False, frozen=False)
+
+
+# --------------------------------------------------------------------------- robot
+
+
+class CameraIntrinsics(_Strict):
+    """Pinhole intrinsics [px]; (cx, cy) in continuous pixel coordinates."""
+
+    width: Annotated[int, Field(gt=0, le=16384)]
+    height: Annotated[int, Field(gt=0, le=16384)]
+    fx: PosFloat
+    fy: PosFloat
+    cx: Finite
+    cy: Finite
+
+
+class EyeConfig(_Strict):
+    """One eye: its foveal (narrow) camera frame, which carries the virtual link, and
+    optionally a wide-angle camera frame used for perception."""
+
+    name: Annotated[str, Field(min_length=1)]
+    narrow: Annotated[str, Field(min_length=1)]
+    wide: str | None = None
+
+
+class RobotConfig(_Strict):
+    """The ``robot:`` section: any URDF head, its controlled joints and its eyes."""
+
+    urdf: Path
+    mjcf: Path | None = None
+    joints: Annotated[list[str], Field(min_length=1)]
+    locked: dict[str, Finite] = Field(default_factory=dict)
+    eyes: list[EyeConfig]
+    optical_axis: Vec3
+    virtual_length_m: tuple[PosFloat, PosFloat]
+    virtual_speed_m_s: PosFloat
+    cameras: dict[str, CameraIntrinsics]
+    rest: dict[str, Finite] = Field(default_factory=dict)
+
+    @field_validator("eyes")
+    @classmethod
+    def _one_or_two_eyes(cls, eyes: list[EyeConfig]) -> list[EyeConfig]:
+        if not 1 <= len(eyes) <= 2:
+            raise ValueError(f"give one or two eyes, got {len(eyes)}")
+        names = [e.name for e in eyes]
+        if len(set(names)) != len(names):
+            raise ValueError(f"eye names must differ, got {names}")
+        return eyes
+
+    @field_validator("joints")
+    @classmethod
+    def _unique_joints(cls, joints: list[str]) -> list[str]:
+        dup = sorted({j for j in joints if joints.count(j) > 1})
+        if dup:
+            raise ValueError(f"joints listed twice: {dup}")
+        return joints
+
+    @field_validator("optical_axis")
+    @classmethod
+    def _unit_axis(cls, axis: Vec3) -> Vec3:
+        n = math.sqrt(sum(a * a for a in axis))
+        if n < 1e-9:
+            raise ValueError("optical_axis must be a non-zero 3-vector")
+        return tuple(a / n for a in axis)  # type: ignore[return-value]
+
+    @field_validator("virtual_length_m")
+    @classmethod
+    def _range(cls, r: tuple[float, float]) -> tuple[float, float]:
+        if r[0] >= r[1]:
+            raise ValueError(f"min must be below max, got {list(r)}")
+        return r
+
+    @model_validator(mode="after")
+    def _cameras_known(self) -> RobotConfig:
+        for i, eye in enumerate(self.eyes):
+            for role in ("narrow", "wide"):
+                frame = getattr(eye, role)
+                if frame is not None and frame not in self.cameras:
+                    raise ValueError(
+                        f"eyes.{i}.{role}: camera {frame!r} has no intrinsics under cameras "
+                        f"(cameras given: {sorted(self.cameras)})"
+                    )
+        both = set(self.joints) & set(self.locked)
+        if both:
+            raise ValueError(f"joints both controlled and locked: {sorted(both)}")
+        return self
+
+
+class LimitsConfig(_Strict):
+    """Narrower limits than the URDF's, for experiments (e.g. head-tilt limit 0.2 rad)."""
+
+    position_rad: dict[str, tuple[Finite, Finite]]
+    velocity_rad_s: dict[str, PosFloat]
+
+
+# --------------------------------------------------------------------------- controller
+
+
+class QpSettings(_Strict):
+    solver: Literal["osqp", "daqp", "proxsuite"]
+    priority: Literal["soft", "strict"]
+    damping: NonNegFloat
+    eps_abs: PosFloat
+    eps_rel: NonNegFloat
+    max_iter: Annotated[int, Field(ge=1)]
+    polishing: bool
+
+
+class PinvSettings(_Strict):
+    damping: NonNegFloat
+    singular_threshold: NonNegFloat
+    scale_to_velocity_limits: bool
+
+
+class ControllerConfig(_Strict):
+    mode: Literal["qp", "pinv", "placo"]
+    rate_hz: Annotated[float, Field(gt=0, le=10000)]
+    joint_weights: dict[str, PosFloat]
+    qp: QpSettings
+    pinv: PinvSettings
+
+
+# --------------------------------------------------------------------------- tasks
+
+
+class GazeConfig(_Strict):
+    weight: PosFloat
+    kp: NonNegFloat
+
+
+class NoddingConfig(_Strict):
+    mode: Literal["off", "secondary", "disturbance"]
+    joint: str
+    amplitude_rad: NonNegFloat
+    frequency_hz: NonNegFloat
+    kn: NonNegFloat
+    weight: NonNegFloat
+
+
+class JointLimitsConfig(_Strict):
+    enabled: bool
+    weight: NonNegFloat
+    ka: NonNegFloat
+    threshold: Annotated[float, Field(gt=0, lt=1)]
+
+
+class PostureConfig(_Strict):
+    weight: NonNegFloat
+    gain: NonNegFloat
+
+
+class TeleopConfig(_Strict):
+    weight: NonNegFloat
+    joints: list[str]
+    velocity_rad_s: list[Finite]
+
+    @model_validator(mode="after")
+    def _same_length(self) -> TeleopConfig:
+        if len(self.joints) != len(self.velocity_rad_s):
+            raise ValueError(
+                f"velocity_rad_s needs one value per joint ({len(self.joints)}), "
+                f"got {len(self.velocity_rad_s)}"
+            )
+        return self
+
+
+class TasksConfig(_Strict):
+    gaze: GazeConfig
+    nodding: NoddingConfig
+    joint_limits: JointLimitsConfig
+    posture: PostureConfig
+    teleop: TeleopConfig
+
+
+# --------------------------------------------------------------------------- scenario / sim / run
+
+
+class ScenarioConfig(_Strict):
+    """Target motion in the world frame [m].
+
+    ``static``: at ``position_m``. ``sinusoid``: ``position_m + amplitude_m·sin(2π·f·t)``.
+    ``waypoints``: piecewise linear through ``points_m`` at ``times_s``, holding the last.
+    ``steps``: each of ``points_m`` held for ``dwell_s``.
+    """
+
+    kind: Literal["static", "sinusoid", "waypoints", "steps"]
+    position_m: Vec3
+    amplitude_m: Vec3
+    frequency_hz: NonNegFloat
+    points_m: list[Vec3]
+    times_s: list[NonNegFloat]
+    dwell_s: PosFloat
+
+    @model_validator(mode="after")
+    def _points(self) -> ScenarioConfig:
+        if self.kind in ("waypoints", "steps") and not self.points_m:
+            raise ValueError(f"kind {self.kind!r} needs at least one entry in points_m")
+        if self.kind == "waypoints":
+            if len(self.times_s) != len(self.points_m):
+                raise ValueError("waypoints need one time in times_s per point in points_m")
+            if any(b <= a for a, b in zip(self.times_s, self.times_s[1:], strict=False)):
+                raise ValueError("times_s must increase strictly")
+        return self
+
+
+class SimConfig(_Strict):
+    kind: Literal["kinematic", "mujoco"]
+    physics_hz: Annotated[float, Field(gt=0, le=100000)]
+    initial: dict[str, Finite]
+
+
+class RunConfig(_Strict):
+    duration_s: Annotated[float, Field(gt=0, le=1e6)]
+    settle_s: NonNegFloat
+    seed: Annotated[int, Field(ge=0)]
+
+
+class Config(_Strict):
+    """A whole, validated task file."""
+
+    robot: RobotConfig
+    limits: LimitsConfig
+    controller: ControllerConfig
+    tasks: TasksConfig
+    scenario: ScenarioConfig
+    sim: SimConfig
+    run: RunConfig
+    source: Path | None = Field(default=None, exclude=True)
+
+    @model_validator(mode="after")
+    def _rates(self) -> Config:
+        if self.sim.kind == "mujoco" and self.sim.physics_hz < self.controller.rate_hz:
+            raise ValueError(
+                f"sim.physics_hz ({self.sim.physics_hz}) must be at least "
+                f"controller.rate_hz ({self.controller.rate_hz})"
+            )
+        if self.run.settle_s >= self.run.duration_s:
+            raise ValueError(
+                f"run.settle_s ({self.run.settle_s}) must be below run.duration_s "
+                f"({self.run.duration_s})"
+            )
+        return self
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def _read_yaml(path: Path, origin: str) -> dict[str, Any]:
+    if not path.exists():
+        raise ConfigError(str(path), origin, "file does not exist")
+    if path.is_dir():
+        raise ConfigError(str(path), origin, "is a directory; give a YAML file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(str(path), origin, f"cannot be read: {exc}") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise ConfigError(str(path), "", f"is not valid YAML{where}: {problem}") from exc
+    if data is None:
+        raise ConfigError(str(path), "", "is empty; a task file is a mapping of sections")
+    if not isinstance(data, dict):
+        raise ConfigError(str(path), "", f"must be a mapping, got {type(data).__name__}")
+    return data
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _load_robot(value: Any, here: Path, file: str) -> tuple[Any, str]:
+    """Resolve ``robot:`` to a mapping with absolute paths, and the file it came from."""
+    if isinstance(value, str):
+        path = (here / value).resolve()
+        data = _read_yaml(path, "robot")
+        if "robot" in data and isinstance(data["robot"], dict) and len(data) == 1:
+            data = data["robot"]
+        return _absolute_paths(data, path.parent), str(path)
+    if isinstance(value, dict):
+        return _absolute_paths(value, here), file
+    return value, file
+
+
+def _absolute_paths(robot: dict[str, Any], here: Path) -> dict[str, Any]:
+    robot = dict(robot)
+    for key in ("urdf", "mjcf"):
+        if isinstance(robot.get(key), str):
+            robot[key] = str((here / robot[key]).resolve())
+    return robot
+
+
+def _resolve(path: Path, seen: tuple[Path, ...] = ()) -> tuple[dict[str, Any], dict[str, str]]:
+    """Read ``path`` with its ``base:`` chain; return the merged data and, per top-level
+    section, the file that last set it (for error messages)."""
+    path = path.resolve()
+    if path in seen:
+        raise ConfigError(str(path), "base", "files include each other in a loop")
+    data = _read_yaml(path, "")
+    origins = {key: str(path) for key in data}
+    if "robot" in data:
+        data["robot"], origins["robot"] = _load_robot(data["robot"], path.parent, str(path))
+        if isinstance(data["robot"], dict) and origins["robot"] == str(path):
+            origins["robot_inline"] = str(path)
+    base_name = data.pop("base", None)
+    origins.pop("base", None)
+    if base_name is None:
+        return data, origins
+    if not isinstance(base_name, str):
+        raise ConfigError(str(path), "base", "must be a file name, e.g. default.yaml")
+    base, base_origins = _resolve(path.parent / base_name, (*seen, path))
+    return _merge(base, data), {**base_origins, **origins}
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """``"tasks.gaze.kp=12"`` → (["tasks", "gaze", "kp"], 12); the value is parsed as YAML."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError("--set", text, "expected key.path=value, e.g. tasks.gaze.kp=12")
+    try:
+        parsed = yaml.safe_load(value) if value.strip() else None
+    except yaml.YAMLError as exc:
+        raise ConfigError("--set", key, f"value {value!r} is not valid YAML") from exc
+    return key.strip().split("."), parsed
+
+
+def _apply_override(data: dict[str, Any], keys: list[str], value: Any) -> None:
+    node = data
+    for i, key in enumerate(keys[:-1]):
+        nxt = node.get(key)
+        if not isinstance(nxt, dict):
+            path = ".".join(keys[: i + 1])
+            raise ConfigError("--set", ".".join(keys), f"{path} is not a section of the file")
+        node[key] = dict(nxt)
+        node = node[key]
+    node[keys[-1]] = value
+
+
+def _format_validation(
+    exc: ValidationError, origins: dict[str, str], overridden: list[list[str]]
+) -> ConfigError:
+    err = exc.errors()[0]
+    loc = [str(p) for p in err["loc"]]
+    key = ".".join(loc)
+    if any(loc[: len(k)] == k for k in overridden):
+        file = "--set"
+    else:
+        file = origins.get(loc[0], origins[""]) if loc else origins[""]
+        if loc and loc[0] == "robot" and file != origins.get("robot_inline"):
+            key = ".".join(loc[1:]) or "robot"  # the key inside the robot file
+    kind = err["type"]
+    msg = err["msg"]
+    if kind == "extra_forbidden":
+        msg = "unknown key"
+        parent = _schema_at(Config, loc[:-1])
+        if parent is not None:
+            msg += f"; allowed here: {', '.join(sorted(parent.model_fields))}"
+    elif kind == "missing":
+        msg = "missing key (every setting must be given; see tasks/default.yaml)"
+    elif "input" in err and kind not in ("model_type", "dict_type"):
+        msg += f" (got {err['input']!r})"
+    more = len(exc.errors()) - 1
+    return ConfigError(file, key, msg + (f" [and {more} more problem(s)]" if more else ""))
+
+
+def _schema_at(model: type[BaseModel], loc: list[str]) -> type[BaseModel] | None:
+    for part in loc:
+        field = model.model_fields.get(part)
+        if field is None:
+            return None
+        ann = field.annotation
+        if isinstance(ann, type) and issubclass(ann, BaseModel):
+            model = ann
+        else:
+            return None
+    return model
+
+
+def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    """Load, merge, override and validate a task file.
+
+    Raises:
+        ConfigError: naming the file, the key path and what is allowed.
+    """
+    path = Path(path)
+    data, origins = _resolve(path)
+    origins[""] = str(path.resolve())
+    overridden: list[list[str]] = []
+    for text in overrides:
+        keys, value = parse_override(text)
+        if keys == ["robot"] and isinstance(value, str):
+            value, origins["robot"] = _load_robot(value, Path.cwd(), "--set")
+        else:
+            overridden.append(keys)
+        _apply_override(data, keys, value)
+    try:
+        cfg = Config.model_validate(data)
+    except ValidationError as exc:
+        raise _format_validation(exc, origins, overridden) from None
+    cfg.source = path.resolve()
+    _check_files(cfg, origins.get("robot", origins[""]))
+    return cfg
+
+
+def _check_files(cfg: Config, robot_file: str) -> None:
+    for key in ("urdf", "mjcf"):
+        p = getattr(cfg.robot, key)
+        if p is not None and not Path(p).is_file():
+            raise ConfigError(robot_file, key, f"file {str(p)!r} does not exist")

@@ -1,0 +1,92 @@
+"""The same tasks on placo's ``KinematicsSolver`` — an independent implementation to check ours.
+
+placo loads the *augmented* URDF (virtual prismatic links included) and solves for a step Δq
+with position tasks on the two tips, joint-position and velocity limits on (hard), and joints
+tasks for the secondary terms. placo's tasks ask for Δq, not q̇, so each velocity request
+A·q̇ = b becomes a target one tick ahead: tip target = x_vm + dt·b, joint target = q + dt·b.
+Weights are the YAML's, as soft tasks (placo's own strict levels are not used: a hard gaze
+task becomes infeasible as soon as a limit blocks it). q̇ = Δq / dt.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import placo
+
+from qp_gaze.controllers.base import Controller, ControlResult
+from qp_gaze.model import HeadModel
+from qp_gaze.tasks import TaskSet, TickState
+
+
+class PlacoController(Controller):
+    name = "placo"
+
+    def __init__(self, model: HeadModel, tasks: TaskSet, dt: float,
+                 joint_weights: np.ndarray | None = None, *, locked: dict[str, float]) -> None:
+        super().__init__(model, tasks, dt, joint_weights)
+        self._dir = tempfile.TemporaryDirectory(prefix="qp_gaze_placo_")
+        path = Path(self._dir.name) / "augmented.urdf"
+        path.write_text(model.urdf_text, encoding="utf-8")
+        self.robot = placo.RobotWrapper(str(path), placo.Flags.ignore_collisions)
+        self.locked = dict(locked)
+        for name, value in self.locked.items():
+            self.robot.set_joint(name, value)
+        for i, name in enumerate(model.names):
+            self.robot.set_joint_limits(name, float(model.lower[i]), float(model.upper[i]))
+            self.robot.set_velocity_limit(name, float(model.velocity_limit[i]))
+        self.solver = placo.KinematicsSolver(self.robot)
+        self.solver.mask_fbase(True)
+        for name in self.locked:
+            self.solver.mask_dof(name)
+        self.solver.enable_joint_limits(True)
+        self.solver.enable_velocity_limits(True)
+        self.solver.dt = self.dt
+        w = tasks.gaze.weight
+        self._tips = []
+        for eye in model.eyes:
+            task = self.solver.add_position_task(eye.tip_frame, np.zeros(3))
+            task.configure(f"gaze_{eye.name}", "soft", w)
+            self._tips.append(task)
+        # One joints task per secondary task, re-targeted every tick (secondary tasks are
+        # selection rows: each row asks one joint for a velocity).
+        self._joint_tasks: dict[str, placo.JointsTask] = {}
+
+    def _joints_task(self, key: str, weight: float):
+        task = self._joint_tasks.get(key)
+        if task is None:
+            task = self.solver.add_joints_task()
+            self._joint_tasks[key] = task
+        task.configure(key, "soft", max(weight, 1e-12))
+        return task
+
+    def _solve(self, state: TickState) -> ControlResult:
+        m, dt = self.model, self.dt
+        for i, name in enumerate(m.names):
+            self.robot.set_joint(name, float(state.q[i]))
+        self.robot.update_kinematics()
+        gaze = self.tasks.gaze.rows(m, state)
+        tips = m.tips()
+        for k, task in enumerate(self._tips):
+            task.target_world = tips[3 * k:3 * k + 3] + dt * gaze.b[3 * k:3 * k + 3]
+        for t in self.tasks.secondary:
+            rows = t.rows(m, state)
+            task = self._joints_task(t.name, rows.weight if rows is not None else 0.0)
+            targets = {}
+            if rows is not None:
+                for r, b in zip(rows.A, rows.b, strict=True):
+                    i = int(np.argmax(r))
+                    targets[m.names[i]] = float(state.q[i] + dt * b)
+            task.set_joints(targets)
+        try:
+            self.solver.solve(True)
+        except RuntimeError as exc:
+            return ControlResult(np.zeros(m.nq), f"fallback: placo: {exc}")
+        q_new = np.array([self.robot.get_joint(n) for n in m.names])
+        qdot = (q_new - state.q) / dt
+        if not np.all(np.isfinite(qdot)):
+            return ControlResult(np.zeros(m.nq), "fallback: placo returned non-finite q")
+        lb, ub = self.velocity_bounds(state.q)
+        return ControlResult(np.clip(qdot, lb, ub), "solved")

@@ -1,0 +1,269 @@
+"""HeadModel: any URDF head plus the paper's virtual mechanism.
+
+The virtual mechanism (Omrčen & Ude, II-B): one virtual *prismatic* joint per foveal camera,
+along its optical axis, whose tip must touch the 3-D target. Gaze control then becomes a plain
+position task on the tips. We append those joints to the URDF text (so pinocchio and placo load
+the same augmented robot), lock every joint the ``robot:`` section does not control, and order
+the configuration as
+
+    q = [q_head (the YAML's ``joints``, in that order), l_virtual (one per eye, in eye order)]
+
+Positions are in metres, angles in radians; Jacobians are position-only, world-aligned (3 × n).
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from qp_gaze.camera import PinholeCamera, project
+from qp_gaze.config import LimitsConfig, RobotConfig
+from qp_gaze.errors import ModelError
+
+_MOVABLE = ("revolute", "prismatic", "continuous")
+
+
+@dataclass(frozen=True)
+class Eye:
+    """One eye: its foveal camera (which carries the virtual link) and, optionally, a wide one."""
+
+    name: str
+    narrow: str
+    wide: str | None
+    virtual_joint: str
+    tip_frame: str
+
+
+def augment_urdf(
+    urdf_text: str,
+    eyes: list[tuple[str, str]],
+    axis: tuple[float, float, float],
+    length_m: tuple[float, float],
+    speed_m_s: float,
+    source: str = "urdf",
+) -> str:
+    """Return URDF text with one virtual prismatic joint + tip link per ``(eye, camera_link)``.
+
+    The joint is named ``<eye>_virtual`` and its child link ``<eye>_tip``; it starts at the
+    camera frame's origin and slides along ``axis`` (in the camera frame).
+    """
+    root = ET.fromstring(urdf_text)
+    links = {link.get("name") for link in root.iter("link")}
+    joints = {j.get("name") for j in root.iter("joint")}
+    for eye, cam in eyes:
+        if cam not in links:
+            raise ModelError(
+                source, "eyes", f"camera frame {cam!r} is not a link of the URDF "
+                f"(links: {', '.join(sorted(n for n in links if n))})"
+            )
+        for new in (f"{eye}_virtual", f"{eye}_tip"):
+            if new in joints or new in links:
+                raise ModelError(source, "eyes", f"the URDF already has {new!r}; rename the eye")
+        ET.SubElement(root, "link", name=f"{eye}_tip")
+        j = ET.SubElement(root, "joint", name=f"{eye}_virtual", type="prismatic")
+        ET.SubElement(j, "parent", link=cam)
+        ET.SubElement(j, "child", link=f"{eye}_tip")
+        ET.SubElement(j, "origin", xyz="0 0 0", rpy="0 0 0")
+        ET.SubElement(j, "axis", xyz=" ".join(repr(float(a)) for a in axis))
+        ET.SubElement(
+            j, "limit", lower=repr(float(length_m[0])), upper=repr(float(length_m[1])),
+            effort="0", velocity=repr(float(speed_m_s)),
+        )
+    return ET.tostring(root, encoding="unicode")
+
+
+class HeadModel:
+    """Kinematics of a head with virtual links: FK, tip Jacobians, limits, projection.
+
+    Call :meth:`update` with q once per tick; the accessors then read the cached kinematics.
+    """
+
+    def __init__(
+        self,
+        urdf: str | Path,
+        joints: list[str],
+        eyes: list[tuple[str, str, str | None]],
+        cameras: dict[str, PinholeCamera],
+        optical_axis: tuple[float, float, float] = (0.0, 0.0, 1.0),
+        virtual_length_m: tuple[float, float] = (0.05, 10.0),
+        virtual_speed_m_s: float = 20.0,
+        locked: dict[str, float] | None = None,
+        rest: dict[str, float] | None = None,
+        position_limits_rad: dict[str, tuple[float, float]] | None = None,
+        velocity_limits_rad_s: dict[str, float] | None = None,
+        source: str | None = None,
+    ) -> None:
+        src = source or str(urdf)
+        locked = dict(locked or {})
+        urdf = Path(urdf)
+        if not urdf.is_file():
+            raise ModelError(src, "urdf", f"file {str(urdf)!r} does not exist")
+        if not 1 <= len(eyes) <= 2:
+            raise ModelError(src, "eyes", f"give one or two eyes, got {len(eyes)}")
+        self.eyes = [Eye(n, nar, wide, f"{n}_virtual", f"{n}_tip") for n, nar, wide in eyes]
+        self.cameras = dict(cameras)
+        for eye in self.eyes:
+            for role, cam in (("narrow", eye.narrow), ("wide", eye.wide)):
+                if cam is not None and cam not in self.cameras:
+                    raise ModelError(src, f"cameras.{cam}", f"{role} camera of eye "
+                                     f"{eye.name!r} has no intrinsics")
+        try:
+            self.urdf_text = augment_urdf(
+                urdf.read_text(encoding="utf-8"), [(e.name, e.narrow) for e in self.eyes],
+                optical_axis, virtual_length_m, virtual_speed_m_s, src,
+            )
+        except ET.ParseError as exc:
+            raise ModelError(src, "urdf", f"{urdf} is not valid URDF/XML: {exc}") from exc
+        full = pin.buildModelFromXML(self.urdf_text)
+
+        movable = {
+            j.get("name"): j.get("type") for j in ET.fromstring(self.urdf_text).iter("joint")
+            if j.get("type") in _MOVABLE
+        }
+        for i, name in enumerate(joints):
+            if name not in movable:
+                raise ModelError(src, f"joints.{i}", f"{name!r} is not a movable joint of the "
+                                 f"URDF (movable: {', '.join(sorted(movable))})")
+            if movable[name] == "continuous":
+                raise ModelError(src, f"joints.{i}", f"{name!r} is continuous; qp_gaze needs "
+                                 "limits: make it revolute in the URDF")
+        virtual = {e.virtual_joint for e in self.eyes}
+        for name in locked:
+            if name not in movable or name in virtual:
+                raise ModelError(src, f"locked.{name}", "not a movable joint of the URDF")
+        unlisted = sorted(set(movable) - set(joints) - set(locked) - virtual)
+        if unlisted:
+            raise ModelError(src, "locked", f"joints neither controlled nor locked: {unlisted}; "
+                             "list each under joints or give its value under locked")
+
+        q_ref = pin.neutral(full)
+        lock_ids = []
+        for name, value in locked.items():
+            jid = full.getJointId(name)
+            q_ref[full.joints[jid].idx_q] = value
+            lock_ids.append(jid)
+        self.pin_model = pin.buildReducedModel(full, lock_ids, q_ref) if lock_ids else full
+        self.pin_data = self.pin_model.createData()
+        m = self.pin_model
+
+        self.joint_names = list(joints)
+        self.names = self.joint_names + [e.virtual_joint for e in self.eyes]
+        self.n_joints = len(self.joint_names)
+        self.nq = len(self.names)
+        ids = [m.getJointId(n) for n in self.names]
+        self._iq = np.array([m.joints[i].idx_q for i in ids])
+        self._iv = np.array([m.joints[i].idx_v for i in ids])
+        self._q_pin = pin.neutral(m)
+        self.lower = m.lowerPositionLimit[self._iq].copy()
+        self.upper = m.upperPositionLimit[self._iq].copy()
+        self.velocity_limit = m.velocityLimit[self._iv].copy()
+        for name, (lo, hi) in (position_limits_rad or {}).items():
+            i = self._index(name, src, "limits.position_rad")
+            if not self.lower[i] <= lo < hi <= self.upper[i]:
+                raise ModelError(src, f"limits.position_rad.{name}", f"[{lo}, {hi}] must be a "
+                                 f"non-empty range inside the URDF's [{self.lower[i]}, "
+                                 f"{self.upper[i]}]")
+            self.lower[i], self.upper[i] = lo, hi
+        for name, v in (velocity_limits_rad_s or {}).items():
+            i = self._index(name, src, "limits.velocity_rad_s")
+            self.velocity_limit[i] = min(v, self.velocity_limit[i])
+        if np.any(self.velocity_limit <= 0):
+            bad = [n for n, v in zip(self.names, self.velocity_limit, strict=True) if v <= 0]
+            raise ModelError(src, "urdf", f"joints without a velocity limit: {bad}")
+
+        self.rest = np.zeros(self.nq)
+        self.rest[self.n_joints:] = 1.0
+        for name, value in (rest or {}).items():
+            self.rest[self._index(name, src, "rest")] = value
+        self.rest = np.clip(self.rest, self.lower, self.upper)
+
+        frame_names = [f.name for f in m.frames]
+        for eye in self.eyes:
+            for cam in (eye.narrow, eye.wide):
+                if cam is not None and cam not in frame_names:
+                    raise ModelError(src, "eyes", f"camera frame {cam!r} not in the URDF")
+        self._tip_fid = [m.getFrameId(e.tip_frame) for e in self.eyes]
+        self._cam_fid = {c: m.getFrameId(c) for c in self.cameras if c in frame_names}
+        self.q = self.rest.copy()
+        self.update(self.q)
+
+    # ------------------------------------------------------------------ construction helpers
+
+    @classmethod
+    def from_config(cls, robot: RobotConfig, limits: LimitsConfig | None = None,
+                    source: str | None = None) -> HeadModel:
+        """Build from a validated ``robot:`` section (and optional narrower ``limits:``)."""
+        return cls(
+            urdf=robot.urdf,
+            joints=robot.joints,
+            eyes=[(e.name, e.narrow, e.wide) for e in robot.eyes],
+            cameras={k: PinholeCamera.from_config(v) for k, v in robot.cameras.items()},
+            optical_axis=robot.optical_axis,
+            virtual_length_m=robot.virtual_length_m,
+            virtual_speed_m_s=robot.virtual_speed_m_s,
+            locked=robot.locked,
+            rest=robot.rest,
+            position_limits_rad=dict(limits.position_rad) if limits else None,
+            velocity_limits_rad_s=dict(limits.velocity_rad_s) if limits else None,
+            source=source,
+        )
+
+    def _index(self, name: str, src: str, key: str) -> int:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise ModelError(src, f"{key}.{name}", f"unknown joint; controlled joints are "
+                             f"{self.names}") from None
+
+    def index(self, name: str) -> int:
+        """Index of a controlled (or virtual) joint in q."""
+        return self._index(name, "model", "joint")
+
+    # ------------------------------------------------------------------ kinematics
+
+    def update(self, q: np.ndarray) -> None:
+        """Forward kinematics and joint Jacobians at q (length :attr:`nq`)."""
+        self.q = np.asarray(q, dtype=float)
+        self._q_pin[self._iq] = self.q
+        pin.computeJointJacobians(self.pin_model, self.pin_data, self._q_pin)
+        pin.updateFramePlacements(self.pin_model, self.pin_data)
+
+    def tip_position(self, eye: int) -> np.ndarray:
+        """World position [m] of eye ``eye``'s virtual tip, x_vm."""
+        return self.pin_data.oMf[self._tip_fid[eye]].translation.copy()
+
+    def tip_jacobian(self, eye: int) -> np.ndarray:
+        """∂x_vm/∂q (3 × nq), world-aligned."""
+        J = pin.getFrameJacobian(self.pin_model, self.pin_data, self._tip_fid[eye],
+                                 pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        return J[:3, self._iv]
+
+    def tips(self) -> np.ndarray:
+        """All tip positions stacked, shape (3·n_eyes,)."""
+        return np.concatenate([self.tip_position(i) for i in range(len(self.eyes))])
+
+    def tips_jacobian(self) -> np.ndarray:
+        """All tip Jacobians stacked, shape (3·n_eyes, nq)."""
+        return np.vstack([self.tip_jacobian(i) for i in range(len(self.eyes))])
+
+    def camera_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(R_wc, p_wc): world ← optical frame of camera ``name``."""
+        oMf = self.pin_data.oMf[self._cam_fid[name]]
+        return oMf.rotation.copy(), oMf.translation.copy()
+
+    def project(self, name: str, point_w: np.ndarray, inside_only: bool = True) -> np.ndarray:
+        """Pixel (u, v) of a world point in camera ``name``; NaN behind or (optionally) outside."""
+        R, p = self.camera_pose(name)
+        return project(self.cameras[name], R, p, point_w, inside_only)
+
+    def clamp(self, q: np.ndarray) -> np.ndarray:
+        return np.clip(q, self.lower, self.upper)
+
+    def random_configuration(self, rng: np.random.Generator, margin: float = 0.0) -> np.ndarray:
+        """Uniform q inside the limits, shrunk by ``margin`` (fraction of each range)."""
+        span = self.upper - self.lower
+        return rng.uniform(self.lower + margin * span, self.upper - margin * span)

@@ -1,0 +1,18 @@
+# qp_gaze's description of this head: which joints to control, the eyes, the cameras.
+# Paths are relative to this file. Intrinsics: see README.md (640×480, square pixels).
+urdf: head.urdf
+mjcf: scene.xml
+joints: [neck_pitch, neck_roll, neck_yaw, head_pitch, eye_tilt, left_eye_pan, right_eye_pan]
+locked: {}
+eyes:
+  - {name: left, narrow: left_narrow, wide: left_wide}
+  - {name: right, narrow: right_narrow, wide: right_wide}
+optical_axis: [0, 0, 1]          # +z of the optical frame (OpenCV convention)
+virtual_length_m: [0.05, 10.0]   # range of each virtual prismatic link
+virtual_speed_m_s: 20.0          # speed limit of each virtual link
+cameras:
+  left_narrow:  {width: 640, height: 480, fx: 1646.2572851104992, fy: 1646.2572851104992, cx: 320.0, cy: 240.0}
+  right_narrow: {width: 640, height: 480, fx: 1646.2572851104992, fy: 1646.2572851104992, cx: 320.0, cy: 240.0}
+  left_wide:    {width: 640, height: 480, fx: 381.3611496301472, fy: 381.3611496301472, cx: 320.0, cy: 240.0}
+  right_wide:   {width: 640, height: 480, fx: 381.3611496301472, fy: 381.3611496301472, cx: 320.0, cy: 240.0}
+rest: {}                          # joint → rest angle [rad]; unlisted joints rest at 0, lengths at 1 m

@@ -1,0 +1,69 @@
+# qp_gaze defaults: every weight, gain, limit, rate and solver setting, in one place.
+# Other task files start with `base: default.yaml` and give only what differs.
+# World frame: x forward, y left, z up [m]; the eyes are at about (0.095, ±0.045, 1.62) at rest.
+
+robot: ../robots/foveated_head/qp_gaze.yaml   # or an inline mapping (see the README)
+
+limits:                  # narrower than the URDF's, for experiments
+  position_rad: {}       # joint: [lower, upper]
+  velocity_rad_s: {}     # joint: max speed
+
+controller:
+  mode: qp               # qp | pinv | placo
+  rate_hz: 100.0         # control rate (the paper: 100 Hz)
+  joint_weights: {}      # W: joint → weight (> 0; unlisted: 1). Heavier = moves less.
+  qp:
+    solver: osqp         # osqp | daqp | proxsuite
+    priority: soft       # soft: weighted sum | strict: secondary tasks inside the gaze optimum
+    damping: 1.0e-6      # λ on ‖q̇‖²_W
+    eps_abs: 1.0e-7
+    eps_rel: 0.0
+    max_iter: 4000
+    polishing: true
+  pinv:
+    damping: 0.05        # λ_max of the damped least squares near singularities
+    singular_threshold: 0.01   # σ_min below which damping starts
+    scale_to_velocity_limits: true
+
+tasks:
+  gaze:                  # primary: ẋ = ṙ + kp·(r − x_vm) per eye
+    weight: 1.0
+    kp: 10.0             # [1/s]
+  nodding:               # q̇_pitch = kn·(A·sin(2π f t) − q_pitch)
+    mode: "off"          # off | secondary | disturbance
+    joint: neck_pitch
+    amplitude_rad: 0.3
+    frequency_hz: 0.5
+    kn: 10.0             # [1/s]
+    weight: 0.01
+  joint_limits:          # paper III-C retreat beyond threshold·half-range
+    enabled: false
+    weight: 0.01
+    ka: 5.0              # [1/s]
+    threshold: 0.9
+  posture:               # drift back to the rest pose
+    weight: 1.0e-4
+    gain: 1.0            # [1/s]
+  teleop:                # commanded null-space velocities (the paper's Wiimote)
+    weight: 0.01
+    joints: [neck_pitch, neck_roll, neck_yaw]
+    velocity_rad_s: [0.0, 0.0, 0.0]
+
+scenario:                # target motion, world frame [m]
+  kind: static           # static | sinusoid | waypoints | steps
+  position_m: [1.0, 0.15, 1.50]
+  amplitude_m: [0.0, 0.0, 0.0]
+  frequency_hz: 0.0
+  points_m: []
+  times_s: []
+  dwell_s: 1.0
+
+sim:
+  kind: kinematic        # kinematic | mujoco
+  physics_hz: 1000.0
+  initial: {}            # joint → start value; unlisted: rest pose
+
+run:
+  duration_s: 5.0
+  settle_s: 2.0          # metrics after this time (steady state)
+  seed: 0
