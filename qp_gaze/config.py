@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -352,7 +352,10 @@ def _resolve(path: Path, seen: tuple[Path, ...] = ()) -> tuple[dict[str, Any], d
     if not isinstance(base_name, str):
         raise ConfigError(str(path), "base", "must be a file name, e.g. default.yaml")
     base, base_origins = _resolve(path.parent / base_name, (*seen, path))
-    return _merge(base, data), {**base_origins, **origins}
+    merged = _merge(base, data)
+    if "robot" in data:  # a robot is replaced whole, never merged with the base's robot
+        merged["robot"] = data["robot"]
+    return merged, {**base_origins, **origins}
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
@@ -406,17 +409,34 @@ def _format_validation(
     return ConfigError(file, key, msg + (f" [and {more} more problem(s)]" if more else ""))
 
 
+def _is_model(node: Any) -> bool:
+    return isinstance(node, type) and issubclass(node, BaseModel)
+
+
+def _strip_optional(node: Any) -> Any:
+    args = get_args(node)
+    if type(None) in args:
+        rest = [a for a in args if a is not type(None)]
+        return rest[0] if len(rest) == 1 else node
+    return node
+
+
 def _schema_at(model: type[BaseModel], loc: list[str]) -> type[BaseModel] | None:
+    """The schema class at a key path; list indices and mapping keys step into the items."""
+    node: Any = model
     for part in loc:
-        field = model.model_fields.get(part)
-        if field is None:
-            return None
-        ann = field.annotation
-        if isinstance(ann, type) and issubclass(ann, BaseModel):
-            model = ann
+        node = _strip_optional(node)
+        if _is_model(node):
+            field = node.model_fields.get(part)
+            if field is None:
+                return None
+            node = field.annotation
+        elif get_args(node):
+            node = get_args(node)[-1]  # list[X] → X, dict[str, X] → X
         else:
             return None
-    return model
+    node = _strip_optional(node)
+    return node if _is_model(node) else None
 
 
 def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Config:

@@ -439,15 +439,21 @@ def _mjcf_geom(link: Link, s: Shape, cls: str) -> str:
             f'size="{size}" pos="{fs(s.xyz)}"{quat} material="{s.material}"/>')
 
 
-def _mjcf_body(robot: Robot, link: Link, joint: Joint | None, indent: int) -> list[str]:
+def _mjcf_body(robot: Robot, link: Link, joint: Joint | None, indent: int,
+               moving: bool = False) -> list[str]:
+    """``moving``: the body has a joint between it and the world. Moving bodies carry
+    ``gravcomp="1"``: MuJoCo cancels their weight with a passive force (an ideal
+    counterbalance, not routed through the actuators, so it does not use up effort)."""
     cls = f"{robot.name}_visual"
     pad = "  " * indent
     mass, com, i = link_inertial(link)
+    moving = moving or (joint is not None and joint.kind != "fixed")
+    grav = ' gravcomp="1"' if moving else ""
     if joint is None:
-        head = f'{pad}<body name="{link.name}">'
+        head = f'{pad}<body name="{link.name}"{grav}>'
     else:
         quat = "" if joint.rpy == (0.0, 0.0, 0.0) else f' quat="{fs(rpy_quat(joint.rpy))}"'
-        head = f'{pad}<body name="{link.name}" pos="{fs(joint.xyz)}"{quat}>'
+        head = f'{pad}<body name="{link.name}" pos="{fs(joint.xyz)}"{quat}{grav}>'
     out = [head]
     out.append(f'{pad}  <inertial pos="{fs(com)}" mass="{f(mass)}" '
                f'fullinertia="{fs((i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]))}"/>')
@@ -464,7 +470,7 @@ def _mjcf_body(robot: Robot, link: Link, joint: Joint | None, indent: int) -> li
             out.append(f'{pad}  <camera name="{cam.link}" quat="0.0 1.0 0.0 0.0" '
                        f'fovy="{f(cam.fovy_deg)}" resolution="{cam.width} {cam.height}"/>')
     for child in robot.children(link.name):
-        out += _mjcf_body(robot, robot.link(child.child), child, indent + 1)
+        out += _mjcf_body(robot, robot.link(child.child), child, indent + 1, moving)
     out.append(f"{pad}</body>")
     return out
 

@@ -19,7 +19,8 @@ controller:
     eps_abs: 1.0e-7
     eps_rel: 0.0
     max_iter: 4000
-    polishing: true
+    polishing: false    # OSQP 1.1 prints a line per solve when polishing finds no active set
+                         # (osqp/osqp#785); bounds are enforced by projection either way
   pinv:
     damping: 0.05        # λ_max of the damped least squares near singularities
     singular_threshold: 0.01   # σ_min below which damping starts

@@ -28,59 +28,59 @@
       <geom name="base_link_left_shoulder" class="foveated_head_visual" type="cylinder" size="0.075 0.05" pos="0.0 0.23 1.225" quat="0.7071067811865476 0.7071067811865475 0.0 0.0" material="torso"/>
       <geom name="base_link_right_shoulder" class="foveated_head_visual" type="cylinder" size="0.075 0.05" pos="0.0 -0.23 1.225" quat="0.7071067811865476 0.7071067811865475 0.0 0.0" material="torso"/>
       <geom name="base_link_neck_mount" class="foveated_head_visual" type="cylinder" size="0.045 0.01" pos="0.0 0.0 1.29" material="drive"/>
-      <body name="lower_neck" pos="0.0 0.0 1.3">
+      <body name="lower_neck" pos="0.0 0.0 1.3" gravcomp="1">
         <inertial pos="0.0 0.0 0.021777003484320562" mass="1.1685216706880306" fullinertia="0.0019157379215828333 0.0016842240566397576 0.0008879461815923734 0.0 0.0 1.417613568303853e-20"/>
         <joint name="neck_pitch" type="hinge" axis="0.0 1.0 0.0" range="-0.7 0.7" damping="0.5" armature="0.01" actuatorfrcrange="-10.0 10.0"/>
         <geom name="lower_neck_pitch_drive" class="foveated_head_visual" type="cylinder" size="0.036 0.045" pos="0.0 0.0 0.0" quat="0.7071067811865476 0.7071067811865475 0.0 0.0" material="drive"/>
         <geom name="lower_neck_segment" class="foveated_head_visual" type="cylinder" size="0.03 0.05" pos="0.0 0.0 0.05" material="metal"/>
-        <body name="neck_roll_link" pos="0.0 0.0 0.1">
+        <body name="neck_roll_link" pos="0.0 0.0 0.1" gravcomp="1">
           <inertial pos="0.0 0.0 0.007566585956416466" mass="0.8407655923243147" fullinertia="0.0006010966788753166 0.0007238280978342712 0.0006171626598068374 0.0 -7.515131969144831e-21 0.0"/>
           <joint name="neck_roll" type="hinge" axis="1.0 0.0 0.0" range="-0.5 0.5" damping="0.5" armature="0.01" actuatorfrcrange="-10.0 10.0"/>
           <geom name="neck_roll_link_roll_drive" class="foveated_head_visual" type="cylinder" size="0.036 0.04" pos="0.0 0.0 0.0" quat="0.7071067811865476 0.0 0.7071067811865475 0.0" material="drive"/>
           <geom name="neck_roll_link_segment" class="foveated_head_visual" type="cylinder" size="0.03 0.025" pos="0.0 0.0 0.025" material="metal"/>
-          <body name="upper_neck" pos="0.0 0.0 0.05">
+          <body name="upper_neck" pos="0.0 0.0 0.05" gravcomp="1">
             <inertial pos="0.0 0.0 0.04337837837837837" mass="0.6276902121872407" fullinertia="0.0007397024246323415 0.0007397024246323415 0.00037746235732881363 0.0 0.0 0.0"/>
             <joint name="neck_yaw" type="hinge" axis="0.0 0.0 1.0" range="-1.2 1.2" damping="0.5" armature="0.01" actuatorfrcrange="-10.0 10.0"/>
             <geom name="upper_neck_yaw_drive" class="foveated_head_visual" type="cylinder" size="0.04 0.015" pos="0.0 0.0 0.015" material="drive"/>
             <geom name="upper_neck_segment" class="foveated_head_visual" type="cylinder" size="0.03 0.035" pos="0.0 0.0 0.065" material="metal"/>
-            <body name="head" pos="0.0 0.0 0.1">
+            <body name="head" pos="0.0 0.0 0.1" gravcomp="1">
               <inertial pos="-0.016181162723242035 0.0 0.0800667136286413" mass="2.4261137762906393" fullinertia="0.013180008165035409 0.011204718358841351 0.009641083295912548 0.0 0.0007418127954723979 1.3552527156068805e-20"/>
               <joint name="head_pitch" type="hinge" axis="0.0 1.0 0.0" range="-0.5 0.5" damping="0.5" armature="0.01" actuatorfrcrange="-10.0 10.0"/>
               <geom name="head_pitch_drive" class="foveated_head_visual" type="cylinder" size="0.032 0.04" pos="0.0 0.0 0.0" quat="0.7071067811865476 0.7071067811865475 0.0 0.0" material="drive"/>
               <geom name="head_skull" class="foveated_head_visual" type="sphere" size="0.1" pos="-0.02 0.0 0.1" material="skull"/>
               <geom name="head_left_ear" class="foveated_head_visual" type="cylinder" size="0.03 0.01" pos="-0.02 0.1 0.09" quat="0.7071067811865476 0.7071067811865475 0.0 0.0" material="accent"/>
               <geom name="head_right_ear" class="foveated_head_visual" type="cylinder" size="0.03 0.01" pos="-0.02 -0.1 0.09" quat="0.7071067811865476 0.7071067811865475 0.0 0.0" material="accent"/>
-              <body name="eye_carrier" pos="0.08 0.0 0.07">
+              <body name="eye_carrier" pos="0.08 0.0 0.07" gravcomp="1">
                 <inertial pos="-0.004662012086423359 0.0 -0.02945921933827737" mass="0.07528938009881547" fullinertia="0.00011015257830652814 3.440217364092212e-06 0.00011169324570900193 0.0 -1.898140122646417e-07 0.0"/>
                 <joint name="eye_tilt" type="hinge" axis="0.0 1.0 0.0" range="-0.6 0.6" damping="0.02" armature="0.001" actuatorfrcrange="-1.0 1.0"/>
                 <geom name="eye_carrier_bar" class="foveated_head_visual" type="box" size="0.01 0.065 0.005" pos="-0.005 0.0 -0.03" material="drive"/>
                 <geom name="eye_carrier_left_yoke" class="foveated_head_visual" type="cylinder" size="0.005 0.006" pos="0.0 0.045 -0.022" material="drive"/>
                 <geom name="eye_carrier_right_yoke" class="foveated_head_visual" type="cylinder" size="0.005 0.006" pos="0.0 -0.045 -0.022" material="drive"/>
-                <body name="left_eye" pos="0.0 0.045 0.0">
+                <body name="left_eye" pos="0.0 0.045 0.0" gravcomp="1">
                   <inertial pos="0.0 0.0 0.009" mass="0.04460223810056548" fullinertia="8.634993296269476e-06 8.634993296269476e-06 8.634993296269476e-06 0.0 0.0 0.0"/>
                   <joint name="left_eye_pan" type="hinge" axis="0.0 0.0 1.0" range="-0.8 0.8" damping="0.02" armature="0.001" actuatorfrcrange="-1.0 1.0"/>
                   <geom name="left_eye_eyeball" class="foveated_head_visual" type="sphere" size="0.022" pos="0.0 0.0 0.009" material="eye_white"/>
-                  <body name="left_narrow" pos="0.015 0.0 0.0" quat="0.5000000000000001 -0.5 0.4999999999999999 -0.5">
+                  <body name="left_narrow" pos="0.015 0.0 0.0" quat="0.5000000000000001 -0.5 0.4999999999999999 -0.5" gravcomp="1">
                     <inertial pos="0.0 0.0 0.004" mass="0.002770884720466198" fullinertia="6.719395447130531e-08 6.719395447130531e-08 6.788667565142186e-08 0.0 0.0 0.0"/>
                     <geom name="left_narrow_lens" class="foveated_head_visual" type="cylinder" size="0.007 0.006" pos="0.0 0.0 0.004" material="lens"/>
                     <camera name="left_narrow" quat="0.0 1.0 0.0 0.0" fovy="16.588892664037235" resolution="640 480"/>
                   </body>
-                  <body name="left_wide" pos="0.015 0.0 0.018" quat="0.5000000000000001 -0.5 0.4999999999999999 -0.5">
+                  <body name="left_wide" pos="0.015 0.0 0.018" quat="0.5000000000000001 -0.5 0.4999999999999999 -0.5" gravcomp="1">
                     <inertial pos="0.0 0.0 0.004" mass="0.001413716694115407" fullinertia="2.580032966760618e-08 2.580032966760618e-08 1.767145867644259e-08 0.0 0.0 0.0"/>
                     <geom name="left_wide_lens" class="foveated_head_visual" type="cylinder" size="0.005 0.006" pos="0.0 0.0 0.004" material="lens"/>
                     <camera name="left_wide" quat="0.0 1.0 0.0 0.0" fovy="64.3664437730972" resolution="640 480"/>
                   </body>
                 </body>
-                <body name="right_eye" pos="0.0 -0.045 0.0">
+                <body name="right_eye" pos="0.0 -0.045 0.0" gravcomp="1">
                   <inertial pos="0.0 0.0 0.009" mass="0.04460223810056548" fullinertia="8.634993296269476e-06 8.634993296269476e-06 8.634993296269476e-06 0.0 0.0 0.0"/>
                   <joint name="right_eye_pan" type="hinge" axis="0.0 0.0 1.0" range="-0.8 0.8" damping="0.02" armature="0.001" actuatorfrcrange="-1.0 1.0"/>
                   <geom name="right_eye_eyeball" class="foveated_head_visual" type="sphere" size="0.022" pos="0.0 0.0 0.009" material="eye_white"/>
-                  <body name="right_narrow" pos="0.015 0.0 0.0" quat="0.5000000000000001 -0.5 0.4999999999999999 -0.5">
+                  <body name="right_narrow" pos="0.015 0.0 0.0" quat="0.5000000000000001 -0.5 0.4999999999999999 -0.5" gravcomp="1">
                     <inertial pos="0.0 0.0 0.004" mass="0.002770884720466198" fullinertia="6.719395447130531e-08 6.719395447130531e-08 6.788667565142186e-08 0.0 0.0 0.0"/>
                     <geom name="right_narrow_lens" class="foveated_head_visual" type="cylinder" size="0.007 0.006" pos="0.0 0.0 0.004" material="lens"/>
                     <camera name="right_narrow" quat="0.0 1.0 0.0 0.0" fovy="16.588892664037235" resolution="640 480"/>
                   </body>
-                  <body name="right_wide" pos="0.015 0.0 0.018" quat="0.5000000000000001 -0.5 0.4999999999999999 -0.5">
+                  <body name="right_wide" pos="0.015 0.0 0.018" quat="0.5000000000000001 -0.5 0.4999999999999999 -0.5" gravcomp="1">
                     <inertial pos="0.0 0.0 0.004" mass="0.001413716694115407" fullinertia="2.580032966760618e-08 2.580032966760618e-08 1.767145867644259e-08 0.0 0.0 0.0"/>
                     <geom name="right_wide_lens" class="foveated_head_visual" type="cylinder" size="0.005 0.006" pos="0.0 0.0 0.004" material="lens"/>
                     <camera name="right_wide" quat="0.0 1.0 0.0 0.0" fovy="64.3664437730972" resolution="640 480"/>

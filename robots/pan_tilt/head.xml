@@ -24,23 +24,23 @@
       <inertial pos="0.0 0.0 0.29697674418604647" mass="23.343290053233602" fullinertia="2.57511249621733 2.57511249621733 0.21410682783710078 0.0 0.0 0.0"/>
       <geom name="base_link_foot" class="pan_tilt_visual" type="cylinder" size="0.2 0.015" pos="0.0 0.0 0.015" material="pedestal"/>
       <geom name="base_link_sleeve" class="pan_tilt_visual" type="cylinder" size="0.04 0.485" pos="0.0 0.0 0.515" material="pedestal"/>
-      <body name="mast" pos="0.0 0.0 1.0">
+      <body name="mast" pos="0.0 0.0 1.0" gravcomp="1">
         <inertial pos="0.0 0.0 -0.10789473684210524" mass="2.686061718819274" fullinertia="0.046891975160637915 0.046891975160637915 0.0013695380474243008 0.0 0.0 0.0"/>
         <joint name="mast_lift" type="slide" axis="0.0 0.0 1.0" range="0.0 0.3" damping="100.0" armature="1.0" actuatorfrcrange="-300.0 300.0"/>
         <geom name="mast_tube" class="pan_tilt_visual" type="cylinder" size="0.025 0.2" pos="0.0 0.0 -0.15" material="metal"/>
         <geom name="mast_pan_drive" class="pan_tilt_visual" type="cylinder" size="0.05 0.02" pos="0.0 0.0 0.05" material="drive"/>
-        <body name="pan_link" pos="0.0 0.0 0.07">
+        <body name="pan_link" pos="0.0 0.0 0.07" gravcomp="1">
           <inertial pos="0.0 0.0 0.028529411764705883" mass="0.4590000000000001" fullinertia="0.0019837323529411765 0.0005696073529411765 0.0016175250000000003 0.0 0.0 0.0"/>
           <joint name="pan" type="hinge" axis="0.0 0.0 1.0" range="-2.5 2.5" damping="0.1" armature="0.005" actuatorfrcrange="-5.0 5.0"/>
           <geom name="pan_link_bracket_base" class="pan_tilt_visual" type="box" size="0.03 0.075 0.005" pos="0.0 0.0 0.005" material="metal"/>
           <geom name="pan_link_left_plate" class="pan_tilt_visual" type="box" size="0.02 0.005 0.05" pos="0.0 0.07 0.055" material="metal"/>
           <geom name="pan_link_right_plate" class="pan_tilt_visual" type="box" size="0.02 0.005 0.05" pos="0.0 -0.07 0.055" material="metal"/>
-          <body name="tilt_link" pos="0.0 0.0 0.08">
+          <body name="tilt_link" pos="0.0 0.0 0.08" gravcomp="1">
             <inertial pos="0.0 0.0 0.0" mass="0.45751326809400117" fullinertia="0.0005405690176014017 0.0003236756634047001 0.0006301690176014018 0.0 0.0 6.226922035577435e-21"/>
             <joint name="tilt" type="hinge" axis="0.0 1.0 0.0" range="-1.0 1.0" damping="0.1" armature="0.005" actuatorfrcrange="-5.0 5.0"/>
             <geom name="tilt_link_axle" class="pan_tilt_visual" type="cylinder" size="0.01 0.065" pos="0.0 0.0 0.0" quat="0.7071067811865476 0.7071067811865475 0.0 0.0" material="drive"/>
             <geom name="tilt_link_body" class="pan_tilt_visual" type="box" size="0.04 0.05 0.03" pos="0.0 0.0 0.0" material="camera_body"/>
-            <body name="camera" pos="0.05 0.0 0.0" quat="0.5000000000000001 -0.5 0.4999999999999999 -0.5">
+            <body name="camera" pos="0.05 0.0 0.0" quat="0.5000000000000001 -0.5 0.4999999999999999 -0.5" gravcomp="1">
               <inertial pos="0.0 0.0 0.0" mass="0.030536280592892786" fullinertia="3.491314747787408e-06 3.491314747787408e-06 4.946877456048631e-06 0.0 0.0 0.0"/>
               <geom name="camera_lens" class="pan_tilt_visual" type="cylinder" size="0.018 0.01" pos="0.0 0.0 0.0" material="lens"/>
               <camera name="camera" quat="0.0 1.0 0.0 0.0" fovy="46.82644889274108" resolution="640 480"/>

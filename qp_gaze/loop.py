@@ -1,0 +1,110 @@
+"""The control loop at the controller rate, and its log.
+
+Per tick k (t = k·dt): the scenario gives r, ṙ; the controller turns q = [q_head, l] into q̇;
+nodding as a *disturbance* then overrides the nodding joint's velocity behind the controller's
+back; the sim integrates the head joints, the loop integrates the virtual lengths (they are the
+controller's own state). Each row of the log holds the state at t and the command sent at t.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from qp_gaze.system import System
+
+VIOLATION_TOL = 1e-9  # [rad or m] a command beyond a limit by more than this is a violation
+
+
+@dataclass
+class RunLog:
+    joint_names: list[str]
+    cameras: list[str]
+    t: list[float] = field(default_factory=list)
+    r: list[np.ndarray] = field(default_factory=list)
+    q: list[np.ndarray] = field(default_factory=list)
+    qdot: list[np.ndarray] = field(default_factory=list)
+    uv: list[np.ndarray] = field(default_factory=list)  # (n_cameras, 2) per tick
+    tip_error_m: list[float] = field(default_factory=list)
+    status: list[str] = field(default_factory=list)
+    tick_s: list[float] = field(default_factory=list)
+    violations: list[int] = field(default_factory=list)
+    segment_t0: list[float] = field(default_factory=list)
+    segment: list[int] = field(default_factory=list)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(getattr(self, k)) for k in
+                ("t", "r", "q", "qdot", "uv", "tip_error_m", "tick_s", "violations",
+                 "segment_t0", "segment")}
+
+
+class Loop:
+    """Runs a :class:`System` tick by tick. ``q`` always holds [q_head, l_virtual]."""
+
+    def __init__(self, system: System) -> None:
+        self.s = system
+        self.dt = 1.0 / system.cfg.controller.rate_hz
+        self.q = system.q0.copy()
+        self.k = 0
+        m = system.model
+        self.cameras = list(m.cameras)
+        self.log = RunLog(m.names, self.cameras)
+        self._nod_index = m.index(system.tasks.nodding.joint)
+
+    @property
+    def t(self) -> float:
+        return self.k * self.dt
+
+    def tick(self) -> None:
+        s, m, n, t = self.s, self.s.model, self.s.model.n_joints, self.t
+        r, rdot = s.scenario.target(t)
+        s.sim.set_target(r)
+        res = s.controller.step(self.q, r, rdot, t)
+        qdot = res.qdot if np.all(np.isfinite(res.qdot)) else np.zeros(m.nq)
+        cmd = self.q + qdot * self.dt
+        violations = int(np.sum((cmd < m.lower - VIOLATION_TOL) | (cmd > m.upper + VIOLATION_TOL)))
+        # Ground truth at t (the model is at self.q after the controller's update).
+        uv = np.array([m.project(c, r) for c in self.cameras])
+        tip_err = max(float(np.linalg.norm(m.tip_position(e) - r)) for e in range(len(m.eyes)))
+        self._record(t, r, qdot, uv, tip_err, res.status, res.solve_time_s, violations)
+
+        head_qdot = qdot[:n].copy()
+        nod = s.tasks.nodding
+        if nod.mode == "disturbance":
+            i = self._nod_index
+            head_qdot[i] = nod.velocity(self.q[i], t)
+        self.q[:n] = s.sim.step(head_qdot, self.dt)
+        self.q[n:] = np.clip(self.q[n:] + qdot[n:] * self.dt, m.lower[n:], m.upper[n:])
+        self.k += 1
+
+    def _record(self, t, r, qdot, uv, tip_err, status, tick_s, violations) -> None:
+        L = self.log
+        L.t.append(t)
+        L.r.append(r.copy())
+        L.q.append(self.q.copy())
+        L.qdot.append(qdot.copy())
+        L.uv.append(uv)
+        L.tip_error_m.append(tip_err)
+        L.status.append(status)
+        L.tick_s.append(tick_s)
+        L.violations.append(violations)
+        L.segment_t0.append(self.s.scenario.segment_start(t))
+        L.segment.append(self.s.scenario.segment(t))
+
+    def run(self, duration_s: float | None = None, progress: bool = False) -> RunLog:
+        duration = self.s.cfg.run.duration_s if duration_s is None else duration_s
+        ticks = int(math.floor(duration / self.dt + 1e-9))
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=ticks, unit="tick", desc=f"{self.s.controller.name}", leave=False)
+        for _ in range(ticks):
+            self.tick()
+            if bar is not None:
+                bar.update()
+        if bar is not None:
+            bar.close()
+        return self.log

@@ -1,0 +1,118 @@
+"""From a run's log to ``log.csv`` and ``summary.json``.
+
+Pixel error = distance [px] of the target's image from the image centre (cx, cy); "steady
+state" = at least ``settle_s`` after the start of the current scenario segment (each step of a
+distance sweep restarts it). Files are written to a temporary name and renamed, so a crash never
+leaves a half-written file behind.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from qp_gaze.loop import RunLog
+from qp_gaze.model import HeadModel
+
+
+def steady_mask(log: RunLog, settle_s: float) -> np.ndarray:
+    t = np.asarray(log.t)
+    return (t - np.asarray(log.segment_t0)) >= settle_s - 1e-12
+
+
+def summarise(log: RunLog, model: HeadModel, settle_s: float, extra: dict[str, Any] | None = None
+              ) -> dict[str, Any]:
+    a = log.arrays()
+    ss = steady_mask(log, settle_s)
+    out: dict[str, Any] = dict(extra or {})
+    out["ticks"] = len(log.t)
+    out["settle_s"] = settle_s
+    pix: dict[str, Any] = {}
+    for c, cam in enumerate(log.cameras):
+        intr = model.cameras[cam]
+        uv = a["uv"][:, c, :]
+        err = np.hypot(uv[:, 0] - intr.cx, uv[:, 1] - intr.cy)
+        e = err[ss]
+        seen = np.isfinite(e)
+        pix[cam] = {
+            "max_px": _f(np.max(e[seen])) if seen.any() else None,
+            "rms_px": _f(np.sqrt(np.mean(e[seen] ** 2))) if seen.any() else None,
+            "not_in_image_ticks": int(np.sum(~seen)),
+        }
+    out["pixel_error"] = pix
+    tip = a["tip_error_m"][ss]
+    out["gaze_error_m"] = {"max": _f(np.max(tip)), "rms": _f(np.sqrt(np.mean(tip**2)))}
+    n = model.n_joints
+    q = a["q"][:, :n]
+    margin = np.minimum(q - model.lower[:n], model.upper[:n] - q)
+    j = int(np.argmin(np.min(margin, axis=0)))
+    out["min_limit_margin_rad"] = _f(np.min(margin))
+    out["min_limit_margin_joint"] = model.joint_names[j]
+    out["limit_violations"] = int(np.sum(a["violations"]))
+    failures = [s for s in log.status if s != "solved"]
+    out["solver_failures"] = len(failures)
+    if failures:
+        out["first_failure"] = failures[0]
+    us = a["tick_s"] * 1e6
+    out["tick_us"] = {"median": _f(np.median(us)), "p99": _f(np.percentile(us, 99))}
+    if len(set(log.segment)) > 1:
+        out["segments"] = _segments(log, model, ss, a)
+    return out
+
+
+def _segments(log: RunLog, model: HeadModel, ss: np.ndarray, a: dict[str, np.ndarray]) -> list:
+    segs = []
+    seg = a["segment"]
+    for k in sorted(set(log.segment)):
+        sel = (seg == k) & ss
+        if not sel.any():
+            continue
+        last = np.flatnonzero(sel)[-1]
+        row: dict[str, Any] = {"segment": int(k), "target_m": [_f(x) for x in a["r"][last]]}
+        for c, cam in enumerate(log.cameras):
+            row[cam] = {"u_px": _f(a["uv"][last, c, 0]), "v_px": _f(a["uv"][last, c, 1])}
+        segs.append(row)
+    return segs
+
+
+def _f(x: float) -> float | None:
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+def csv_text(log: RunLog) -> str:
+    """The log as CSV: t, target_xyz, q.<j>, qd.<j> for every entry of q, u./v.<camera>, status."""
+    a = log.arrays()
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    header = ["t", "target_x", "target_y", "target_z"]
+    header += [f"q.{j}" for j in log.joint_names] + [f"qd.{j}" for j in log.joint_names]
+    for cam in log.cameras:
+        header += [f"u.{cam}", f"v.{cam}"]
+    header += ["tip_error_m", "tick_us", "status"]
+    w.writerow(header)
+    for k in range(len(log.t)):
+        row = [f"{a['t'][k]:.4f}", *(f"{x:.6f}" for x in a["r"][k])]
+        row += [f"{x:.9g}" for x in a["q"][k]] + [f"{x:.9g}" for x in a["qdot"][k]]
+        row += [f"{x:.4f}" if np.isfinite(x) else "nan" for x in a["uv"][k].ravel()]
+        row += [f"{a['tip_error_m'][k]:.3e}", f"{a['tick_s'][k] * 1e6:.1f}", log.status[k]]
+        w.writerow(row)
+    return buf.getvalue()
+
+
+def write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def write_outputs(out_dir: Path, log: RunLog, summary: dict[str, Any]) -> None:
+    write_atomic(out_dir / "log.csv", csv_text(log))
+    write_atomic(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")

@@ -1,0 +1,247 @@
+"""MuJoCo simulation of a head: the same face as :class:`~qp_gaze.sim.kinematic.KinematicSim`.
+
+Each head joint of the MJCF has a ``position`` actuator ``<joint>_pos`` (kp) and a ``velocity``
+actuator ``<joint>_vel`` (kv): a PD servo with velocity feed-forward. :meth:`MujocoSim.step`
+turns the controller's joint velocities into servo commands **at every physics step**: the
+position set-point integrates q̇ (set-point += q̇·h, clipped to [lower, upper]) and the velocity
+actuator gets the set-point's rate as feed-forward. A set-point that jumped once per control tick
+instead would make a stiff servo ring.
+
+The MJCF bodies carry ``gravcomp="1"`` (see robots/generate.py): gravity is cancelled by a
+passive force, so the servo does not sag and the effort limits are all for motion.
+
+Joints the controller does not control are held by their position actuators at the value given
+in ``locked``. Camera poses come from MuJoCo's own ``cam_xpos``/``cam_xmat`` (ground truth,
+independent of pinocchio), in the OpenCV optical convention (+z forward, +x right, +y down).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+if (sys.platform.startswith("linux") and "MUJOCO_GL" not in os.environ
+        and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY")):
+    os.environ["MUJOCO_GL"] = "egl"  # headless: only effective if mujoco is not imported yet
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+FLIP = np.diag([1.0, -1.0, -1.0])  # MuJoCo camera frame (-z forward, +y up) <-> optical frame
+STEP_TOL_S = 1e-9  # dt must be a whole number of physics steps within this
+
+
+class MujocoSim:
+    """Args:
+    mjcf_path: the scene (robot + mocap ``target``), e.g. robots/foveated_head/scene.xml.
+    joint_names: the controlled head joints, in the order of q.
+    lower, upper: position limits of those joints [rad or m]; the set-points stay inside.
+    physics_hz: physics rate (model.opt.timestep = 1 / physics_hz).
+    control_hz: the rate :meth:`step` is meant to be called at (≤ physics_hz, and a whole
+        number of physics steps per tick).
+    locked: joint → value [rad or m] for joints held by their servos, not controlled.
+    """
+
+    def __init__(
+        self,
+        mjcf_path: str | Path,
+        joint_names: list[str],
+        lower: np.ndarray,
+        upper: np.ndarray,
+        physics_hz: float,
+        control_hz: float,
+        locked: dict[str, float] | None = None,
+    ) -> None:
+        self.joint_names = list(joint_names)
+        self.lower = np.asarray(lower, float).copy()
+        self.upper = np.asarray(upper, float).copy()
+        self.locked = dict(locked or {})
+        n = len(self.joint_names)
+        if self.lower.shape != (n,) or self.upper.shape != (n,):
+            raise ValueError(f"lower and upper need {n} entries, got {self.lower.shape} and "
+                             f"{self.upper.shape}")
+        if not physics_hz > 0 or not control_hz > 0:
+            raise ValueError(f"rates must be positive: physics {physics_hz} Hz, "
+                             f"control {control_hz} Hz")
+        if physics_hz < control_hz:
+            raise ValueError(f"physics rate {physics_hz:g} Hz is below the control rate "
+                             f"{control_hz:g} Hz")
+        self.physics_hz = float(physics_hz)
+        self.control_hz = float(control_hz)
+        self.h = 1.0 / self.physics_hz
+        self.substeps = self._substeps(1.0 / self.control_hz)
+
+        self.model = mujoco.MjModel.from_xml_path(str(mjcf_path))
+        self.model.opt.timestep = self.h
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+
+        all_joints = [m.joint(i).name for i in range(m.njnt)
+                      if int(m.jnt_type[i]) in (int(mujoco.mjtJoint.mjJNT_HINGE),
+                                                int(mujoco.mjtJoint.mjJNT_SLIDE))]
+        for name in [*self.joint_names, *self.locked]:
+            if name not in all_joints:
+                raise ValueError(f"{name!r} is not a hinge or slide joint of {mjcf_path} "
+                                 f"(joints: {all_joints})")
+        both = sorted(set(self.joint_names) & set(self.locked))
+        if both:
+            raise ValueError(f"joints both controlled and locked: {both}")
+        unlisted = sorted(set(all_joints) - set(self.joint_names) - set(self.locked))
+        if unlisted:
+            raise ValueError(f"joints of {mjcf_path} neither controlled nor locked: {unlisted}")
+
+        def ids(names: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+            qadr = np.array([m.joint(j).qposadr[0] for j in names], dtype=int)
+            dadr = np.array([m.joint(j).dofadr[0] for j in names], dtype=int)
+            try:
+                pos = np.array([m.actuator(f"{j}_pos").id for j in names], dtype=int)
+                vel = np.array([m.actuator(f"{j}_vel").id for j in names], dtype=int)
+            except KeyError as exc:
+                raise ValueError(f"{mjcf_path}: every joint needs actuators <joint>_pos and "
+                                 f"<joint>_vel ({exc})") from None
+            return qadr, dadr, pos, vel
+
+        self._qadr, self._dadr, self._apos, self._avel = ids(self.joint_names)
+        lk = list(self.locked)
+        self._lqadr, self._ldadr, self._lapos, self._lavel = ids(lk)
+        self._locked_q = np.array([self.locked[j] for j in lk], dtype=float)
+        self._vel_lo = m.actuator_ctrlrange[self._avel, 0].copy()
+        self._vel_hi = m.actuator_ctrlrange[self._avel, 1].copy()
+        try:
+            self._mocap = int(m.body_mocapid[m.body("target").id])
+        except KeyError:
+            self._mocap = -1
+        if self._mocap < 0:
+            raise ValueError(f"{mjcf_path} has no mocap body 'target'")
+
+        self.setpoint = np.zeros(n)
+        self.nonfinite_commands = 0
+        self._steps = 0
+        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self._stale = False  # derived positions (xpos, cam_xpos) lag qpos after mj_step
+        self.reset(np.clip(np.zeros(n), self.lower, self.upper))
+
+    # ------------------------------------------------------------------ state
+
+    @property
+    def q(self) -> np.ndarray:
+        """Measured head joint positions, in ``joint_names`` order."""
+        return self.data.qpos[self._qadr].copy()
+
+    @property
+    def qvel(self) -> np.ndarray:
+        """Measured head joint velocities."""
+        return self.data.qvel[self._dadr].copy()
+
+    @property
+    def time(self) -> float:
+        return self._steps * self.h
+
+    @property
+    def target(self) -> np.ndarray:
+        return self.data.mocap_pos[self._mocap].copy()
+
+    def reset(self, q: np.ndarray) -> None:
+        """Put the head at q (clipped to the limits), at rest, with the servos holding it."""
+        q = np.clip(np.asarray(q, float), self.lower, self.upper)
+        d = self.data
+        mocap_pos, mocap_quat = d.mocap_pos.copy(), d.mocap_quat.copy()
+        mujoco.mj_resetData(self.model, d)
+        d.mocap_pos[:], d.mocap_quat[:] = mocap_pos, mocap_quat
+        d.qpos[self._qadr] = q
+        d.qpos[self._lqadr] = self._locked_q
+        self.setpoint = q.copy()
+        d.ctrl[self._apos] = q
+        d.ctrl[self._avel] = 0.0
+        d.ctrl[self._lapos] = self._locked_q
+        d.ctrl[self._lavel] = 0.0
+        self._steps = 0
+        mujoco.mj_forward(self.model, d)
+        self._stale = False
+
+    def set_target(self, r: np.ndarray) -> None:
+        """Move the mocap body ``target`` to r [m] (world)."""
+        self.data.mocap_pos[self._mocap] = np.asarray(r, float)
+        self._stale = True
+
+    # ------------------------------------------------------------------ stepping
+
+    def _substeps(self, dt: float) -> int:
+        k = round(dt * self.physics_hz)
+        if k < 1 or abs(dt - k * self.h) > STEP_TOL_S:
+            raise ValueError(
+                f"dt = {dt!r} s (control rate {1.0 / dt if dt > 0 else float('inf'):g} Hz) is "
+                f"not a whole number of physics steps of {self.h!r} s (physics rate "
+                f"{self.physics_hz:g} Hz)")
+        return k
+
+    def step(self, qdot: np.ndarray, dt: float) -> np.ndarray:
+        """Advance dt [s] (a whole number of physics steps) at commanded joint velocities qdot;
+        returns the measured q. Non-finite entries of qdot are taken as 0 and counted."""
+        qdot = np.array(qdot, dtype=float).reshape(len(self.joint_names))
+        bad = ~np.isfinite(qdot)
+        if bad.any():
+            self.nonfinite_commands += int(bad.sum())
+            qdot[bad] = 0.0
+        k = self._substeps(dt)
+        m, d, h = self.model, self.data, self.h
+        sp = self.setpoint
+        for _ in range(k):
+            new = np.clip(sp + qdot * h, self.lower, self.upper)
+            # feed-forward = the set-point's actual rate (0 while it sits on a limit)
+            d.ctrl[self._avel] = np.clip((new - sp) / h, self._vel_lo, self._vel_hi)
+            d.ctrl[self._apos] = new
+            sp = new
+            mujoco.mj_step(m, d)
+        self.setpoint = sp
+        self._steps += k
+        self._stale = True
+        return self.q
+
+    # ------------------------------------------------------------------ cameras
+
+    def _sync(self) -> None:
+        if self._stale:
+            mujoco.mj_kinematics(self.model, self.data)
+            mujoco.mj_comPos(self.model, self.data)
+            mujoco.mj_camlight(self.model, self.data)
+            self._stale = False
+
+    def camera_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(R_wc, p_wc): world ← optical frame (OpenCV: +z forward, +x right, +y down) of the
+        MuJoCo camera ``name`` at the current state."""
+        self._sync()
+        cam = self.model.camera(name).id
+        R = self.data.cam_xmat[cam].reshape(3, 3) @ FLIP
+        return R, self.data.cam_xpos[cam].copy()
+
+    def render(self, camera: str, width: int = 640, height: int = 480) -> np.ndarray:
+        """RGB image (height × width × 3, uint8) of camera ``camera``: no shadows, no
+        reflections, no multisampling."""
+        self._sync()
+        key = (int(width), int(height))
+        renderer = self._renderers.get(key)
+        if renderer is None:
+            vis = self.model.vis
+            vis.global_.offwidth = max(vis.global_.offwidth, key[0])
+            vis.global_.offheight = max(vis.global_.offheight, key[1])
+            vis.quality.offsamples = 0
+            renderer = mujoco.Renderer(self.model, height=key[1], width=key[0])
+            flags = renderer.scene.flags
+            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+            self._renderers[key] = renderer
+        renderer.update_scene(self.data, camera=camera)
+        return renderer.render()
+
+    def close(self) -> None:
+        for renderer in self._renderers.values():
+            renderer.close()
+        self._renderers.clear()
+
+    def __enter__(self) -> MujocoSim:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,79 @@
+"""Wire a validated config into the parts: model, tasks, controller, sim, scenario.
+
+This is the Python API's front door::
+
+    cfg = qp_gaze.load_config("tasks/default.yaml", ["tasks.gaze.kp=12"])
+    system = qp_gaze.build(cfg)          # HeadModel, TaskSet, Controller, Scenario, sim
+    result = system.controller.step(q, r, rdot, t)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from qp_gaze.config import Config
+from qp_gaze.controllers import Controller, make_controller
+from qp_gaze.errors import ConfigError
+from qp_gaze.model import HeadModel
+from qp_gaze.scenarios import Scenario
+from qp_gaze.sim.kinematic import KinematicSim
+from qp_gaze.tasks import TaskSet
+
+
+@dataclass
+class System:
+    cfg: Config
+    model: HeadModel
+    tasks: TaskSet
+    controller: Controller
+    scenario: Scenario
+    sim: KinematicSim
+    q0: np.ndarray  # initial q (head joints + virtual lengths)
+
+
+def initial_configuration(cfg: Config, model: HeadModel) -> np.ndarray:
+    """The rest pose, overridden by ``sim.initial``; must lie inside the limits."""
+    q = model.rest.copy()
+    src = str(cfg.source)
+    for name, value in cfg.sim.initial.items():
+        if name not in model.names:
+            raise ConfigError(src, f"sim.initial.{name}", f"unknown joint; controlled: "
+                              f"{model.names}")
+        i = model.index(name)
+        if not model.lower[i] <= value <= model.upper[i]:
+            raise ConfigError(src, f"sim.initial.{name}", f"{value} is outside the limits "
+                              f"[{model.lower[i]}, {model.upper[i]}]")
+        q[i] = value
+    return q
+
+
+def build_model(cfg: Config) -> HeadModel:
+    return HeadModel.from_config(cfg.robot, cfg.limits, source=str(cfg.source))
+
+
+def build(cfg: Config, mode: str | None = None, sim: str | None = None) -> System:
+    """Build every part from ``cfg``; ``mode``/``sim`` override ``controller.mode``/``sim.kind``.
+
+    Raises:
+        ConfigError: when the file names joints or frames the robot does not have.
+    """
+    model = build_model(cfg)
+    tasks = TaskSet.from_config(cfg.tasks)
+    tasks.check_joints(model, str(cfg.source))
+    for name in cfg.controller.joint_weights:
+        if name not in model.names:
+            raise ConfigError(str(cfg.source), f"controller.joint_weights.{name}",
+                              f"unknown joint; controlled: {model.names}")
+    controller = make_controller(cfg.controller, model, tasks, cfg.robot, mode)
+    kind = sim or cfg.sim.kind
+    if kind != "kinematic":
+        raise ConfigError(str(cfg.source), "sim.kind", f"{kind!r} is not available in this "
+                          "build; allowed: kinematic")
+    n = model.n_joints
+    simulation = KinematicSim(model.joint_names, model.lower[:n], model.upper[:n])
+    q0 = initial_configuration(cfg, model)
+    simulation.reset(q0[:n])
+    return System(cfg, model, tasks, controller, Scenario.from_config(cfg.scenario),
+                  simulation, q0)
