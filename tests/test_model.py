@@ -74,9 +74,9 @@ def test_projection_is_nan_behind_and_outside_the_image(head_model):
 
 
 def test_locked_joint_is_held_at_its_yaml_value():
-    from tests.conftest import HEADS
     from qp_gaze.config import load_config
     from qp_gaze.system import build_model
+    from tests.conftest import HEADS
 
     low = build_model(load_config(HEADS["pan_tilt"], ["robot.locked.mast_lift=0.0"]))
     high = build_model(load_config(HEADS["pan_tilt"], ["robot.locked.mast_lift=0.2"]))
@@ -143,7 +143,7 @@ def test_bad_robot_file_via_task_file(tmp_path):
 
     robot = (ROOT / "robots/foveated_head/qp_gaze.yaml").read_text()
     robot = robot.replace("urdf: head.urdf", f"urdf: {ROOT}/robots/foveated_head/head.urdf")
-    robot = robot.replace(f"mjcf: scene.xml", f"mjcf: {ROOT}/robots/foveated_head/scene.xml")
+    robot = robot.replace("mjcf: scene.xml", f"mjcf: {ROOT}/robots/foveated_head/scene.xml")
     bad = tmp_path / "robot.yaml"
     bad.write_text(robot.replace("wide: left_wide}", "wide: left_wide, extra: 1}"))
     task = tmp_path / "t.yaml"

@@ -34,7 +34,8 @@ def make_controller(cfg: ControllerConfig, model: HeadModel, tasks: TaskSet,
     if mode == "placo":
         from qp_gaze.controllers.placo import PlacoController
 
-        return PlacoController(model, tasks, dt, W, locked=dict(robot.locked) if robot else {})
+        return PlacoController(model, tasks, dt, W, locked=dict(robot.locked) if robot else {},
+                               damping=cfg.qp.damping)
     raise ValueError(f"unknown controller mode {mode!r}; allowed: {', '.join(MODES)}")
 
 

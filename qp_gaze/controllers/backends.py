@@ -1,12 +1,14 @@
 """QP backends on one formulation, each set up once and updated every tick:
 
-    minimise ½ xᵀHx + gᵀx   subject to   lb ≤ x ≤ ub,   C·x = d  (C optional, fixed row count)
+    minimise ½ xᵀHx + gᵀx   subject to   lb ≤ x ≤ ub  (if ``box``),   cl ≤ C·x ≤ cu  (m rows)
+
+with fixed sizes (n, m) so that every solver's workspace is built once.
 
 - :class:`OsqpBackend` — OSQP's own API: ``setup`` once with the dense sparsity pattern, then
   ``update(Px, Ax, q, l, u)`` and a warm-started ``solve`` per tick (never ``qpsolvers.solve_qp``,
   which rebuilds OSQP every call).
-- :class:`DaqpBackend` — DAQP's dual active-set solver (dense; bounds as simple bounds).
-- :class:`ProxsuiteBackend` — proxsuite's dense ProxQP with box constraints, warm-started.
+- :class:`DaqpBackend` — DAQP's dual active-set solver (dense; exact active set).
+- :class:`ProxsuiteBackend` — proxsuite's dense ProxQP.
 """
 
 from __future__ import annotations
@@ -31,57 +33,18 @@ class SolverSettings:
 class QpBackend(ABC):
     name = "backend"
 
-    def __init__(self, n: int, n_eq: int, settings: SolverSettings) -> None:
+    def __init__(self, n: int, m: int, settings: SolverSettings, box: bool = True) -> None:
         self.n = n
-        self.n_eq = n_eq
+        self.m = m
+        self.box = box
         self.settings = settings
         self.iterations = 0
 
     @abstractmethod
-    def solve(self, H: np.ndarray, g: np.ndarray, lb: np.ndarray, ub: np.ndarray,
-              C: np.ndarray | None = None, d: np.ndarray | None = None) -> np.ndarray:
+    def solve(self, H: np.ndarray, g: np.ndarray, lb: np.ndarray | None, ub: np.ndarray | None,
+              C: np.ndarray | None = None, cl: np.ndarray | None = None,
+              cu: np.ndarray | None = None) -> np.ndarray:
         """Return x; raise :class:`NoSolutionFound` if the solver did not solve."""
-
-
-class OsqpBackend(QpBackend):
-    name = "osqp"
-
-    def __init__(self, n: int, n_eq: int, settings: SolverSettings) -> None:
-        import osqp
-
-        super().__init__(n, n_eq, settings)
-        self._osqp = osqp
-        P = sp.csc_matrix(np.triu(np.ones((n, n))))
-        A = sp.csc_matrix(np.vstack([np.eye(n), np.ones((n_eq, n))]))
-        # Index arrays that read CSC value order straight out of dense H and [I; C].
-        self._P_idx = _csc_coordinates(P)
-        self._A_idx = _csc_coordinates(A)
-        self._A_dense = np.vstack([np.eye(n), np.zeros((n_eq, n))])
-        self._l = np.empty(n + n_eq)
-        self._u = np.empty(n + n_eq)
-        self._solver = osqp.OSQP()
-        self._solver.setup(
-            P=P, q=np.zeros(n), A=A, l=-np.ones(n + n_eq), u=np.ones(n + n_eq),
-            eps_abs=settings.eps_abs, eps_rel=settings.eps_rel, max_iter=settings.max_iter,
-            polishing=settings.polishing, warm_starting=True, verbose=False,
-        )
-        self._solved = int(osqp.SolverStatus.OSQP_SOLVED)
-
-    def solve(self, H, g, lb, ub, C=None, d=None):
-        self._l[: self.n] = lb
-        self._u[: self.n] = ub
-        kwargs = {}
-        if self.n_eq:
-            self._A_dense[self.n:] = C
-            self._l[self.n:] = d
-            self._u[self.n:] = d
-            kwargs["Ax"] = self._A_dense[self._A_idx]
-        self._solver.update(q=g, l=self._l, u=self._u, Px=H[self._P_idx], **kwargs)
-        res = self._solver.solve()
-        self.iterations = int(res.info.iter)
-        if int(res.info.status_val) != self._solved:
-            raise NoSolutionFound(self.name, str(res.info.status))
-        return np.asarray(res.x)
 
 
 def _csc_coordinates(M: sp.csc_matrix) -> tuple[np.ndarray, np.ndarray]:
@@ -89,30 +52,77 @@ def _csc_coordinates(M: sp.csc_matrix) -> tuple[np.ndarray, np.ndarray]:
     return M.indices.copy(), cols
 
 
+class OsqpBackend(QpBackend):
+    name = "osqp"
+
+    def __init__(self, n: int, m: int, settings: SolverSettings, box: bool = True) -> None:
+        import osqp
+
+        super().__init__(n, m, settings, box)
+        nb = n if box else 0
+        P = sp.csc_matrix(np.triu(np.ones((n, n))))
+        A_dense = np.vstack([np.eye(nb, n), np.ones((m, n))])
+        A = sp.csc_matrix(A_dense)
+        # Index arrays that read CSC value order straight out of dense H and [I; C].
+        self._P_idx = _csc_coordinates(P)
+        self._A_idx = _csc_coordinates(A)
+        self._A_dense = np.vstack([np.eye(nb, n), np.zeros((m, n))])
+        self._nb = nb
+        self._l = np.empty(nb + m)
+        self._u = np.empty(nb + m)
+        self._solver = osqp.OSQP()
+        self._solver.setup(
+            P=P, q=np.zeros(n), A=A, l=-np.ones(nb + m), u=np.ones(nb + m),
+            eps_abs=settings.eps_abs, eps_rel=settings.eps_rel, max_iter=settings.max_iter,
+            polishing=settings.polishing, warm_starting=True, verbose=False,
+        )
+        self._solved = int(osqp.SolverStatus.OSQP_SOLVED)
+
+    def solve(self, H, g, lb, ub, C=None, cl=None, cu=None):
+        nb = self._nb
+        if nb:
+            self._l[:nb] = lb
+            self._u[:nb] = ub
+        kwargs = {}
+        if self.m:
+            self._A_dense[nb:] = C
+            self._l[nb:] = cl
+            self._u[nb:] = cu
+            kwargs["Ax"] = self._A_dense[self._A_idx]
+        self._solver.update(q=g, l=self._l, u=self._u, Px=H[self._P_idx], **kwargs)
+        res = self._solver.solve(raise_error=False)
+        self.iterations = int(res.info.iter)
+        if int(res.info.status_val) != self._solved:
+            raise NoSolutionFound(self.name, f"{res.info.status} (n={self.n})")
+        return np.asarray(res.x)
+
+
 class DaqpBackend(QpBackend):
     name = "daqp"
+    _INF = 1e30  # DAQP's infinity
 
-    def __init__(self, n: int, n_eq: int, settings: SolverSettings) -> None:
+    def __init__(self, n: int, m: int, settings: SolverSettings, box: bool = True) -> None:
         import daqp
 
-        super().__init__(n, n_eq, settings)
+        super().__init__(n, m, settings, box)
         self._daqp = daqp
-        self._sense = np.zeros(n + n_eq, dtype=np.int32)
-        self._sense[n:] = 5  # ACTIVE | IMMUTABLE: an equality
-        self._bu = np.empty(n + n_eq)
-        self._bl = np.empty(n + n_eq)
-        self._A0 = np.zeros((0, n))
+        self._sense = np.zeros(n + m, dtype=np.int32)
+        self._bu = np.full(n + m, self._INF)
+        self._bl = np.full(n + m, -self._INF)
+        self._C = np.zeros((m, n))
 
-    def solve(self, H, g, lb, ub, C=None, d=None):
-        self._bu[: self.n] = ub
-        self._bl[: self.n] = lb
-        A = self._A0
-        if self.n_eq:
-            A = np.ascontiguousarray(C)
-            self._bu[self.n:] = d
-            self._bl[self.n:] = d
+    def solve(self, H, g, lb, ub, C=None, cl=None, cu=None):
+        n = self.n
+        if self.box:
+            self._bu[:n] = ub
+            self._bl[:n] = lb
+        if self.m:
+            self._C[:] = C
+            self._bu[n:] = cu
+            self._bl[n:] = cl
+            self._sense[n:] = np.where(cl == cu, 5, 0)  # 5 = ACTIVE | IMMUTABLE: equality
         x, _, flag, info = self._daqp.solve(
-            H, g, A, self._bu, self._bl, self._sense,
+            H, g, self._C, self._bu, self._bl, self._sense,
             primal_tol=self.settings.eps_abs, iter_limit=self.settings.max_iter,
         )
         self.iterations = int(info["iterations"])
@@ -124,25 +134,29 @@ class DaqpBackend(QpBackend):
 class ProxsuiteBackend(QpBackend):
     name = "proxsuite"
 
-    def __init__(self, n: int, n_eq: int, settings: SolverSettings) -> None:
+    def __init__(self, n: int, m: int, settings: SolverSettings, box: bool = True) -> None:
         import proxsuite
 
-        super().__init__(n, n_eq, settings)
+        super().__init__(n, m, settings, box)
         self._px = proxsuite.proxqp
-        self._qp = proxsuite.proxqp.dense.QP(n, n_eq, 0, True)
+        self._qp = proxsuite.proxqp.dense.QP(n, 0, m, box)
         s = self._qp.settings
         s.eps_abs = settings.eps_abs
         s.eps_rel = settings.eps_rel
         s.max_iter = settings.max_iter
         s.verbose = False
-        s.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        # proxsuite's default guess: its warm start from the previous result reported false
+        # primal infeasibility on 1 % of jumpy strict-priority ticks here.
+        s.initial_guess = proxsuite.proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
         self._initialised = False
 
-    def solve(self, H, g, lb, ub, C=None, d=None):
-        A = C if self.n_eq else None
-        b = d if self.n_eq else None
+    def solve(self, H, g, lb, ub, C=None, cl=None, cu=None):
         call = self._qp.update if self._initialised else self._qp.init
-        call(H, g, A, b, None, None, None, lb, ub)
+        C, cl, cu = (C, cl, cu) if self.m else (None, None, None)
+        if self.box:
+            call(H, g, None, None, C, cl, cu, lb, ub)
+        else:
+            call(H, g, None, None, C, cl, cu)
         self._initialised = True
         self._qp.solve()
         info = self._qp.results.info

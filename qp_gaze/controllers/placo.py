@@ -4,7 +4,8 @@ placo loads the *augmented* URDF (virtual prismatic links included) and solves f
 with position tasks on the two tips, joint-position and velocity limits on (hard), and joints
 tasks for the secondary terms. placo's tasks ask for Δq, not q̇, so each velocity request
 A·q̇ = b becomes a target one tick ahead: tip target = x_vm + dt·b, joint target = q + dt·b.
-Weights are the YAML's, as soft tasks (placo's own strict levels are not used: a hard gaze
+Weights are the YAML's, as soft tasks, and placo's regularisation is set to ``controller.qp.damping``
+so that both solve the same QP (placo's own strict levels are not used: a hard gaze
 task becomes infeasible as soon as a limit blocks it). q̇ = Δq / dt.
 """
 
@@ -25,7 +26,8 @@ class PlacoController(Controller):
     name = "placo"
 
     def __init__(self, model: HeadModel, tasks: TaskSet, dt: float,
-                 joint_weights: np.ndarray | None = None, *, locked: dict[str, float]) -> None:
+                 joint_weights: np.ndarray | None = None, *, locked: dict[str, float],
+                 damping: float) -> None:
         super().__init__(model, tasks, dt, joint_weights)
         self._dir = tempfile.TemporaryDirectory(prefix="qp_gaze_placo_")
         path = Path(self._dir.name) / "augmented.urdf"
@@ -44,6 +46,8 @@ class PlacoController(Controller):
         self.solver.enable_joint_limits(True)
         self.solver.enable_velocity_limits(True)
         self.solver.dt = self.dt
+        # placo's regularisation ε‖Δq‖² is λ‖q̇‖² in our units (both sides scale by dt²).
+        self.solver.problem.regularization = damping
         w = tasks.gaze.weight
         self._tips = []
         for eye in model.eyes:

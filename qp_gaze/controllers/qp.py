@@ -5,10 +5,13 @@ Soft priority (one QP):
     min_q̇  w_g‖Jq̇ − ẋ‖² + Σᵢ wᵢ‖Aᵢq̇ − bᵢ‖² + λ‖q̇‖²_W
     s.t.   max(−v, (q_lo − q)/dt) ≤ q̇ ≤ min(v, (q_hi − q)/dt)
 
-Strict priority (two QPs): stage 1 solves the gaze rows alone under the bounds, giving q̇₁;
-stage 2 minimises the secondary terms + λ‖q̇‖²_W subject to the same bounds *and* Jq̇ = Jq̇₁, so
-whatever the secondary tasks ask, the gaze rows get exactly what stage 1 could give them.
-Without active bounds and with W = I this equals the pseudoinverse q̇ = J⁺ẋ + N·q̇ₙ.
+Strict priority (two stages): stage 1 finds the best gaze velocity the bounds allow — ẋ itself
+when the least-norm exact solution fits inside them, else J·q̇₁ from a QP of the gaze rows alone;
+stage 2 moves only in the gaze task's null space, q̇ = q̇_p + Z·z (J·Z = 0), minimising the
+secondary terms + λ‖q̇‖²_W under the same bounds — so whatever the secondary tasks ask, the gaze
+rows get exactly what stage 1 could give them.
+Without active bounds and without secondary tasks, strict gives the W-least-norm q̇ = J#ẋ of
+the pseudoinverse, and soft gives damped least squares with λ_pinv² = λ.
 
 The returned q̇ is projected onto the bounds (a no-op up to the solver's tolerance), so no limit
 is ever crossed; when a solver fails, a damped pseudoinverse clipped to the bounds is sent and
@@ -28,7 +31,7 @@ from qp_gaze.tasks import TaskRows, TaskSet, TickState
 
 # Stage 1 of strict priority: only there to make the QP strictly convex; the null space it
 # leaves is decided by stage 2, so it must not bias the gaze rows.
-STAGE1_REGULARISATION = 1e-9
+STAGE1_REGULARISATION = 1e-4
 
 
 def _normal_equations(rows: list[TaskRows], nq: int) -> tuple[np.ndarray, np.ndarray]:
@@ -64,14 +67,64 @@ class QpController(Controller):
         self.damping = damping
         self.settings = SolverSettings(eps_abs, eps_rel, max_iter, polishing)
         self.fallbacks = 0
+        self.stage2_skipped = 0
         self.reset()
 
     def reset(self) -> None:
         n, m = self.model.nq, 3 * len(self.model.eyes)
         backend = BACKENDS[self.solver]
         self._stage1 = backend(n, 0, self.settings)
-        self._stage2 = backend(n, m, self.settings) if self.priority == "strict" else None
+        k = n - m  # dimension of the gaze task's null space
+        self._stage2 = (backend(k, n, self.settings, box=False)
+                        if self.priority == "strict" and k > 0 else None)
         self._reg = np.diag(self.W)
+
+    def _gaze_optimum(self, gaze: TaskRows, lb: np.ndarray, ub: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, int]:
+        """Stage 1: the best achievable gaze velocity J·q̇₁ under the bounds.
+
+        If the W-least-norm exact solution J#ẋ lies inside the bounds, ẋ itself is achievable
+        and no QP is needed (this also avoids the ill-conditioned stage-1 QP in the common case).
+        """
+        Winv = 1.0 / self.W
+        JWi = gaze.A * Winv
+        try:
+            exact = JWi.T @ np.linalg.solve(JWi @ gaze.A.T, gaze.b)
+        except np.linalg.LinAlgError:
+            exact = None
+        if exact is not None and np.all(exact >= lb) and np.all(exact <= ub):
+            return gaze.b, exact, 0
+        H, g = _normal_equations([gaze], self.model.nq)
+        qdot1 = self._stage1.solve(H + STAGE1_REGULARISATION * self._reg, g, lb, ub)
+        # Clip so that stage 2 is exactly feasible (q̇₁ itself is a solution of it).
+        qdot1 = np.clip(qdot1, lb, ub)
+        return gaze.A @ qdot1, qdot1, self._stage1.iterations
+
+    def _secondary_in_nullspace(self, J: np.ndarray, d: np.ndarray, secondary: list[TaskRows],
+                                lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
+        """Stage 2: q̇ = q̇_p + Z·z with J·q̇_p = d (W-least-norm) and J·Z = 0, so the gaze rows
+        get exactly d whatever z is; z minimises the secondary terms + λ‖q̇‖²_W in the bounds.
+
+        Runs even without secondary rows: λ‖q̇‖²_W then picks the W-least-norm q̇ among the
+        gaze optima, as the pseudoinverse does.
+        """
+        n, m = self.model.nq, J.shape[0]
+        w_is = 1.0 / np.sqrt(self.W)
+        U, S, Vt = np.linalg.svd(J * w_is, full_matrices=True)
+        keep = 1e-12 * S[0] < S
+        qdot_p = w_is * (Vt[:m][keep].T @ ((U[:, keep].T @ d) / S[keep]))
+        if self._stage2 is None:
+            return qdot_p
+        Z = w_is[:, None] * Vt[m:].T
+        H2, g2 = _normal_equations(secondary, n)
+        H2 += self.damping * self._reg
+        Hz = Z.T @ H2 @ Z
+        gz = Z.T @ (H2 @ qdot_p + g2)
+        # Scale the objective to O(1): the solvers' dual tolerances are absolute, and
+        # a tiny H (λ alone) would otherwise leave z loose by tolerance/λ.
+        scale = 1.0 / max(float(np.max(np.diag(Hz))), 1e-300)
+        z = self._stage2.solve(Hz * scale, gz * scale, None, None, Z, lb - qdot_p, ub - qdot_p)
+        return qdot_p + Z @ z
 
     def _solve(self, state: TickState) -> ControlResult:
         q = state.q
@@ -84,14 +137,16 @@ class QpController(Controller):
                 qdot = self._stage1.solve(H + self.damping * self._reg, g, lb, ub)
                 iters = self._stage1.iterations
             else:
-                H, g = _normal_equations([gaze], self.model.nq)
-                qdot = self._stage1.solve(H + STAGE1_REGULARISATION * self._reg, g, lb, ub)
-                iters = self._stage1.iterations
-                if secondary:
-                    H2, g2 = _normal_equations(secondary, self.model.nq)
-                    qdot = self._stage2.solve(H2 + self.damping * self._reg, g2, lb, ub,
-                                              gaze.A, gaze.A @ qdot)
-                    iters += self._stage2.iterations
+                d, qdot1, iters = self._gaze_optimum(gaze, lb, ub)
+                try:
+                    qdot = self._secondary_in_nullspace(gaze.A, d, secondary, lb, ub)
+                    iters += self._stage2.iterations if self._stage2 else 0
+                except NoSolutionFound:
+                    # When bounds pin the gaze optimum, stage 2's feasible set is a thin face
+                    # that a first-order solver may not converge on; q̇₁ is gaze-optimal and
+                    # safe, so the secondary tasks just sit this tick out.
+                    self.stage2_skipped += 1
+                    qdot = qdot1
             if not np.all(np.isfinite(qdot)):
                 raise NoSolutionFound(self.solver, "non-finite solution")
         except NoSolutionFound as exc:

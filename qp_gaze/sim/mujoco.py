@@ -25,8 +25,8 @@ if (sys.platform.startswith("linux") and "MUJOCO_GL" not in os.environ
         and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY")):
     os.environ["MUJOCO_GL"] = "egl"  # headless: only effective if mujoco is not imported yet
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
+import mujoco
+import numpy as np
 
 FLIP = np.diag([1.0, -1.0, -1.0])  # MuJoCo camera frame (-z forward, +y up) <-> optical frame
 STEP_TOL_S = 1e-9  # dt must be a whole number of physics steps within this

@@ -7,8 +7,6 @@ With a small weight it only decides what the other tasks leave open.
 
 from __future__ import annotations
 
-import numpy as np
-
 from qp_gaze.model import HeadModel
 from qp_gaze.tasks.base import Task, TaskRows, TickState, selection
 

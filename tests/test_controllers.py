@@ -1,0 +1,186 @@
+"""The three controllers on the same problem: agreement, hard limits, strict priority, convergence."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qp_gaze.loop import Loop
+from qp_gaze.tasks import TickState
+from tests.conftest import TASKS, make_system
+
+SOLVERS = ["osqp", "daqp", "proxsuite"]
+
+
+def _random_state(model, rng, margin=0.3):
+    q = model.random_configuration(rng, margin=margin)
+    r = np.array([1.0, 0.0, 1.6]) + rng.normal(0.0, 0.3, 3)
+    return q, r
+
+
+def _unsaturated(ctrl, q, qdot):
+    lb, ub = ctrl.velocity_bounds(q)
+    return np.all(qdot > lb + 0.1 * np.abs(lb)) and np.all(qdot < ub - 0.1 * np.abs(ub))
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("priority", ["soft", "strict"])
+def test_qp_equals_pinv_when_unconstrained(solver, priority):
+    """Equal weights (W given to both), no secondary tasks, no active bound:
+    strict = J#ẋ exactly; soft = damped least squares with λ_pinv² = λ_qp."""
+    lam = 1e-4 if priority == "strict" else 1e-3
+    common = ["tasks.posture.weight=0", "tasks.gaze.kp=1", f"controller.qp.damping={lam}",
+              "controller.qp.eps_abs=1e-9", f"controller.qp.priority={priority}",
+              f"controller.qp.solver={solver}",
+              "controller.joint_weights={neck_yaw: 3.0, left_eye_pan: 0.5}"]
+    pinv = (["controller.pinv.singular_threshold=0"] if priority == "strict" else
+            ["controller.pinv.singular_threshold=1e9", f"controller.pinv.damping={lam**0.5}"])
+    qp = make_system(overrides=common, mode="qp").controller
+    pv = make_system(overrides=common + pinv, mode="pinv").controller
+    rng = np.random.default_rng(3)
+    compared = 0
+    for _ in range(60):
+        q, r = _random_state(qp.model, rng)
+        a = qp.step(q, r, np.zeros(3), 0.0)
+        b = pv.step(q, r, np.zeros(3), 0.0)
+        if not _unsaturated(qp, q, b.qdot):
+            continue
+        compared += 1
+        assert a.ok
+        assert np.max(np.abs(a.qdot - b.qdot)) < 1e-6
+    assert compared >= 40
+
+
+@pytest.mark.parametrize("solver,priority,ticks", [
+    ("osqp", "soft", 10_000), ("osqp", "strict", 10_000),
+    ("daqp", "soft", 2_000), ("proxsuite", "soft", 2_000), ("daqp", "strict", 2_000),
+])
+def test_qp_never_leaves_the_limits(solver, priority, ticks):
+    """A new random target every tick — in front, behind, inside the head, 100 m away — and
+    the experiment's tightened head-pitch limit: no command ever crosses a limit."""
+    s = make_system(TASKS / "joint_limits.yaml", [f"controller.qp.solver={solver}",
+                                                   f"controller.qp.priority={priority}",
+                                                   "tasks.nodding.mode=secondary"], mode="qp")
+    loop = Loop(s)
+    m = s.model
+    rng = np.random.default_rng(4)
+    eye = m.tips()[:3]
+    for k in range(ticks):
+        kind = k % 4
+        if kind == 0:
+            r = eye + rng.uniform([0.3, -1, -1], [4, 1, 1])  # reachable, in front
+        elif kind == 1:
+            r = eye + rng.uniform([-3, -1, -1], [-0.3, 1, 1])  # behind the head
+        elif kind == 2:
+            r = eye + rng.normal(0, 0.03, 3)  # inside the head
+        else:
+            r = eye + 100.0 * rng.normal(size=3)  # far away
+        q = loop.q.copy()
+        res = s.controller.step(q, r, rng.normal(0, 0.5, 3), loop.t)
+        lb, ub = s.controller.velocity_bounds(q)
+        assert np.all(np.isfinite(res.qdot))
+        assert np.all(res.qdot >= lb) and np.all(res.qdot <= ub)
+        nxt = q + res.qdot * loop.dt
+        assert np.all(nxt >= m.lower - 1e-12) and np.all(nxt <= m.upper + 1e-12)
+        loop.q = np.clip(nxt, m.lower, m.upper)
+        loop.k += 1
+    assert s.controller.fallbacks <= ticks // 100
+
+
+def test_strict_priority_leaves_the_gaze_untouched_while_nodding():
+    """With nodding as a strict secondary task, J·q̇ = ẋ to solver precision every tick, while the
+    neck pitch follows A·sin(ωt); the soft form does trade some gaze for nodding."""
+    residual = {}
+    for priority in ("strict", "soft"):
+        s = make_system(TASKS / "nodding.yaml", [f"controller.qp.priority={priority}"], "qp")
+        loop = Loop(s)
+        worst = 0.0
+        pitch_err = []
+        for _ in range(600):
+            q, t = loop.q.copy(), loop.t
+            r, rdot = s.scenario.target(t)
+            loop.tick()
+            s.model.update(q)
+            gaze = s.tasks.gaze.rows(s.model, TickState(q, r, rdot, t))
+            worst = max(worst, float(np.max(np.abs(gaze.A @ loop.log.qdot[-1] - gaze.b))))
+            if t > 2.0:
+                pitch_err.append(q[0] - s.tasks.nodding.reference(t))
+        residual[priority] = worst
+        if priority == "strict":
+            assert worst <= 1e-6
+            # the pitch tracks the sinusoid (lag of a first-order follower, Kn = 10/s)
+            assert np.max(np.abs(pitch_err)) < 0.1
+            amp = np.ptp(np.asarray(loop.log.q)[200:, 0]) / 2
+            assert amp == pytest.approx(s.tasks.nodding.amplitude_rad, rel=0.1)
+    assert residual["soft"] > 100 * residual["strict"]
+
+
+def _objective(ctrl, q, r, t, qdot):
+    """The soft QP's objective Σ wᵢ‖Aᵢq̇ − bᵢ‖² + λ‖q̇‖²_W at qdot."""
+    ctrl.model.update(q)
+    state = TickState(q, r, np.zeros(3), t)
+    rows = [ctrl.tasks.gaze.rows(ctrl.model, state), *ctrl.tasks.secondary_rows(ctrl.model, state)]
+    f = sum(x.weight * float(np.sum((x.A @ qdot - x.b) ** 2)) for x in rows)
+    return f + ctrl.damping * float(np.sum(ctrl.W * qdot**2))
+
+
+def test_qp_and_placo_solve_the_same_problem():
+    """placo (its own QP, exact active set) and ours on DAQP and on OSQP, same tasks and limits,
+    random states with many bounds active. Where the optimum is well conditioned (no bound
+    active) the q̇ agree to 1e-6 rad/s (DAQP) / 1e-4 (OSQP, first order); everywhere the
+    objective values agree to 1e-5 relative — along directions only λ = 1e-6 pins down, q̇ itself
+    is ill-conditioned and may differ without either being worse."""
+    tasks = ["tasks.nodding.mode=secondary", "tasks.joint_limits.enabled=true"]
+    placo = make_system(TASKS / "joint_limits.yaml", tasks, "placo").controller
+    exact = make_system(TASKS / "joint_limits.yaml", [*tasks, "controller.qp.solver=daqp",
+                                                      "controller.qp.eps_abs=1e-9"], "qp").controller
+    osqp = make_system(TASKS / "joint_limits.yaml", [*tasks, "controller.qp.eps_abs=1e-9"],
+                       "qp").controller
+    rng = np.random.default_rng(5)
+    saturated = placo_worse = 0
+    for _ in range(200):
+        q, r = _random_state(placo.model, rng, margin=0.0)
+        t = float(rng.uniform(0, 10))
+        a = placo.step(q, r, np.zeros(3), t)
+        b = exact.step(q, r, np.zeros(3), t)
+        c = osqp.step(q, r, np.zeros(3), t)
+        assert a.ok and b.ok and c.ok
+        fa = _objective(exact, q, r, t, a.qdot)
+        fb, fc = (_objective(exact, q, r, t, x.qdot) for x in (b, c))
+        assert fb <= fa * (1 + 1e-5) + 1e-9 and fc <= fa * (1 + 1e-5) + 1e-9
+        assert fc == pytest.approx(fb, rel=1e-5, abs=1e-9)  # our two backends agree
+        placo_worse += fa > fb * (1 + 1e-5) + 1e-9
+        if _unsaturated(placo, q, a.qdot):
+            assert np.max(np.abs(a.qdot - b.qdot)) < 1e-6
+            assert np.max(np.abs(a.qdot - c.qdot)) < 1e-4
+        else:
+            saturated += 1
+    assert saturated > 20
+    assert placo_worse <= 0.1 * saturated, placo_worse
+
+
+@pytest.mark.parametrize("mode", ["qp", "pinv", "placo"])
+def test_reachable_static_target_is_centred_from_any_start(mode):
+    rng = np.random.default_rng(6)
+    for _ in range(6):
+        s = make_system(overrides=["run.duration_s=5"], mode=mode)
+        m = s.model
+        q0 = m.random_configuration(rng, margin=0.05)
+        s.q0[:] = q0
+        s.sim.reset(q0[: m.n_joints])
+        m.update(m.rest)
+        target = m.tips()[:3] + rng.uniform([0.2, -0.4, -0.3], [2.0, 0.4, 0.3])
+        s.scenario.position_m = target
+        log = Loop(s).run()
+        uv = log.uv[-1]
+        for c, cam in enumerate(log.cameras):
+            if "narrow" in cam:
+                err = np.hypot(uv[c, 0] - m.cameras[cam].cx, uv[c, 1] - m.cameras[cam].cy)
+                assert err < 0.1, (mode, cam, q0, target, err)
+
+
+def test_pan_tilt_head_tracks_too():
+    s = make_system(TASKS / "pan_tilt.yaml", ["run.duration_s=3"], "qp")
+    log = Loop(s).run()
+    cam = s.model.cameras["camera"]
+    assert np.hypot(log.uv[-1][0, 0] - cam.cx, log.uv[-1][0, 1] - cam.cy) < 0.1

@@ -1,0 +1,221 @@
+"""MujocoSim: servo tracking, ground-truth camera poses vs pinocchio, limits, NaN commands,
+rendering and rate checks."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering (before mujoco is imported)
+
+import numpy as np
+import pytest
+
+from qp_gaze.config import load_config
+from qp_gaze.sim.mujoco import MujocoSim
+from qp_gaze.system import build_model
+
+TASKS = {"foveated_head": "tasks/default.yaml", "pan_tilt": "tasks/pan_tilt.yaml"}
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _setup(robot: str, physics_hz: float = 500.0, control_hz: float = 100.0):
+    cfg = load_config(os.path.join(ROOT, TASKS[robot]))
+    model = build_model(cfg)
+    n = model.n_joints
+    sim = MujocoSim(cfg.robot.mjcf, model.joint_names, model.lower[:n], model.upper[:n],
+                    physics_hz, control_hz, locked=dict(cfg.robot.locked))
+    return cfg, model, sim
+
+
+@pytest.fixture(scope="module")
+def head():
+    cfg, model, sim = _setup("foveated_head")
+    yield cfg, model, sim
+    sim.close()
+
+
+def _full_q(model, q_head: np.ndarray) -> np.ndarray:
+    return np.concatenate([q_head, model.rest[model.n_joints:]])
+
+
+# --------------------------------------------------------------------------- servo
+
+
+def test_servo_tracks_sinusoidal_velocity_command(head):
+    """0.3 rad at 0.5 Hz on neck_pitch, commanded as velocity, 4 s at 100 Hz / 500 Hz physics.
+
+    Measured (kp 60, kv 3, gravcomp): start-up transient 0.045 rad at t = 0.09 s (the command
+    starts with a velocity step of 0.94 rad/s), then 0.0187 rad peak — the inertial lag of a
+    PD servo, A·(ω/ωn)² with ωn = √(kp/I) ≈ 13.5 rad/s, that velocity feed-forward cannot
+    remove. Without feed-forward it would be ≈ (kv + b)·v/kp ≈ 0.055 rad; without gravcomp
+    0.092 rad.
+    """
+    _, model, sim = head
+    n = model.n_joints
+    sim.reset(np.zeros(n))
+    i = model.index("neck_pitch")
+    w, amp, dt = 2 * np.pi * 0.5, 0.3, 0.01
+    integrated, err, others = 0.0, [], []
+    for k in range(400):
+        qdot = np.zeros(n)
+        qdot[i] = amp * w * np.cos(w * k * dt)
+        q = sim.step(qdot, dt)
+        integrated += qdot[i] * dt
+        err.append(q[i] - integrated)
+        assert abs(sim.setpoint[i] - integrated) <= 1e-12  # the set-point IS the integral
+        others.append(np.abs(q))
+    err = np.abs(np.array(err))
+    # The other joints hold still, up to the reaction of the swinging neck on head_pitch (same
+    # axis, kp 60: 0.0097 rad peak at start-up, 0.0041 rad steady); the eyes (kp 4) stay put.
+    others = np.array(others)
+    hp = model.index("head_pitch")
+    assert others[:, hp].max() <= 0.015 and others[100:, hp].max() <= 0.006
+    rest = [j for j in range(n) if j not in (i, hp)]
+    assert others[:, rest].max() <= 2e-3
+    assert abs(sim.time - 4.0) <= 1e-12
+    assert err.max() <= 0.05, err.max()
+    assert err[100:].max() <= 0.02, err[100:].max()  # steady state (t ≥ 1 s)
+    # stop: the servo settles on its set-point without ringing or offset (gravcomp)
+    for _ in range(100):
+        q = sim.step(np.zeros(n), dt)
+    assert np.abs(q - sim.setpoint).max() <= 1e-3
+    assert np.abs(sim.qvel).max() <= 1e-2
+
+
+def test_head_holds_against_gravity(head):
+    """gravcomp: the servo holds q anywhere without sagging (kp 60 alone sags ≈ 0.09 rad)."""
+    _, model, sim = head
+    n = model.n_joints
+    rng = np.random.default_rng(3)
+    q0 = model.random_configuration(rng, margin=0.05)[:n]
+    sim.reset(q0)
+    for _ in range(100):
+        q = sim.step(np.zeros(n), 0.01)
+    assert np.abs(q - q0).max() <= 1e-6
+
+
+# --------------------------------------------------------------------------- camera poses
+
+
+@pytest.mark.parametrize("robot", sorted(TASKS))
+def test_camera_poses_match_pinocchio(robot):
+    _, model, sim = _setup(robot)
+    n = model.n_joints
+    rng = np.random.default_rng(11)
+    try:
+        for _ in range(25):
+            q = model.random_configuration(rng)
+            sim.reset(q[:n])
+            assert np.array_equal(sim.q, q[:n])
+            model.update(q)
+            for cam in model.cameras:
+                R_pin, p_pin = model.camera_pose(cam)
+                R, p = sim.camera_pose(cam)
+                assert np.abs(R - R_pin).max() <= 1e-9, cam
+                assert np.linalg.norm(p - p_pin) <= 1e-9, cam
+        # after stepping, the poses belong to the *current* (measured) q, not a stale one.
+        # (pan_tilt: the servo-held mast gives ~3e-8 m under the moving head; pinocchio has it
+        # at exactly 0.1, hence 1e-6 here)
+        qdot = np.full(n, 0.2)
+        for _ in range(10):
+            sim.step(qdot, 0.01)
+        model.update(_full_q(model, sim.q))
+        for cam in model.cameras:
+            R, p = sim.camera_pose(cam)
+            R_pin, p_pin = model.camera_pose(cam)
+            assert np.abs(R - R_pin).max() <= 1e-9 and np.linalg.norm(p - p_pin) <= 1e-6
+        for name, value in sim.locked.items():
+            assert abs(sim.data.qpos[sim.model.joint(name).qposadr[0]] - value) <= 1e-4
+    finally:
+        sim.close()
+
+
+def test_pan_tilt_locks_the_mast():
+    _, _, sim = _setup("pan_tilt")
+    assert sim.locked == {"mast_lift": 0.1}
+    sim.reset(np.zeros(2))
+    adr = sim.model.joint("mast_lift").qposadr[0]
+    assert sim.data.qpos[adr] == 0.1
+    for _ in range(100):
+        sim.step(np.array([1.0, -0.5]), 0.01)
+    assert abs(sim.data.qpos[adr] - 0.1) <= 1e-4
+    sim.close()
+
+
+# --------------------------------------------------------------------------- limits, NaN
+
+
+def test_setpoints_stay_inside_limits_when_pushed_past(head):
+    _, model, sim = head
+    n = model.n_joints
+    lo, hi = model.lower[:n], model.upper[:n]
+    for sign, start in ((1.0, hi - 0.05), (-1.0, lo + 0.05)):
+        sim.reset(start)
+        vel = sign * 0.9 * model.velocity_limit[:n]  # reaches the stop in < 0.05 s, then pushes
+        for _ in range(100):  # 1 s
+            q = sim.step(vel, 0.01)
+            sp = sim.setpoint
+            assert np.all(sp >= lo) and np.all(sp <= hi)
+            ctrl = sim.data.ctrl[sim._apos]
+            assert np.all(ctrl >= lo) and np.all(ctrl <= hi)
+        assert np.array_equal(sim.setpoint, hi if sign > 0 else lo)
+        assert np.abs(q - sim.setpoint).max() <= 2e-3  # resting on the stop, not beyond
+        # the feed-forward stops too once the set-point sits on the limit
+        assert np.all(sim.data.ctrl[sim._avel] == 0.0)
+
+
+def test_nonfinite_commands_never_reach_ctrl(head):
+    _, model, sim = head
+    n = model.n_joints
+    sim.reset(np.zeros(n))
+    before = sim.nonfinite_commands
+    qdot = np.zeros(n)
+    qdot[0], qdot[1], qdot[2] = np.nan, np.inf, 0.5
+    for _ in range(20):
+        q = sim.step(qdot, 0.01)
+        assert np.all(np.isfinite(sim.data.ctrl))
+        assert np.all(np.isfinite(q))
+    assert sim.nonfinite_commands - before == 40
+    assert sim.setpoint[0] == 0.0 and sim.setpoint[1] == 0.0  # taken as zero velocity
+    assert abs(sim.setpoint[2] - 0.1) <= 1e-12
+
+
+# --------------------------------------------------------------------------- rendering
+
+
+def test_render_shows_target_straight_ahead_and_is_deterministic(head):
+    _, model, sim = head
+    n = model.n_joints
+    sim.reset(np.zeros(n))
+    target = np.array([1.08, 0.0, 1.62])  # 1 m in front of the eyes at eye height
+    sim.set_target(target)
+    img = sim.render("left_wide")
+    assert img.shape == (480, 640, 3) and img.dtype == np.uint8
+    red = (img[..., 0] > 120) & (img[..., 1] < 60) & (img[..., 2] < 60)
+    assert red.sum() > 100  # r = 0.03 m at 1 m with fx 381 px: a disc of ≈ 11 px radius
+    ys, xs = np.nonzero(red)
+    model.update(_full_q(model, sim.q))
+    u, v = model.project("left_wide", target)
+    assert abs(xs.mean() + 0.5 - u) <= 2.0 and abs(ys.mean() + 0.5 - v) <= 2.0
+    assert abs(u - 320) <= 40 and abs(v - 240) <= 40
+    assert np.array_equal(sim.render("left_wide"), img)
+    # the target moves with set_target (behind the head: no red at all)
+    sim.set_target(np.array([-2.0, 0.0, 1.62]))
+    img2 = sim.render("left_wide")
+    assert not ((img2[..., 0] > 120) & (img2[..., 1] < 60) & (img2[..., 2] < 60)).any()
+    sim.set_target(target)
+    assert np.array_equal(sim.render("left_wide"), img)
+
+
+# --------------------------------------------------------------------------- rates
+
+
+def test_dt_not_a_multiple_of_the_physics_step_is_refused(head):
+    _, model, sim = head
+    with pytest.raises(ValueError, match=r"333.*500|500.*333"):
+        sim.step(np.zeros(model.n_joints), 0.003)
+    with pytest.raises(ValueError, match=r"300.*500|500.*300"):
+        _setup("foveated_head", physics_hz=500.0, control_hz=300.0)
+    with pytest.raises(ValueError, match="below"):
+        _setup("foveated_head", physics_hz=50.0, control_hz=100.0)
+    sim.step(np.zeros(model.n_joints), 0.004)  # two physics steps: fine
