@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from qp_gaze.camera import project
 from qp_gaze.system import System
 
 VIOLATION_TOL = 1e-9  # [rad or m] a command beyond a limit by more than this is a violation
@@ -65,8 +66,7 @@ class Loop:
         qdot = res.qdot if np.all(np.isfinite(res.qdot)) else np.zeros(m.nq)
         cmd = self.q + qdot * self.dt
         violations = int(np.sum((cmd < m.lower - VIOLATION_TOL) | (cmd > m.upper + VIOLATION_TOL)))
-        # Ground truth at t (the model is at self.q after the controller's update).
-        uv = np.array([m.project(c, r) for c in self.cameras])
+        uv = self._ground_truth_pixels(r)
         tip_err = max(float(np.linalg.norm(m.tip_position(e) - r)) for e in range(len(m.eyes)))
         self._record(t, r, qdot, uv, tip_err, res.status, res.solve_time_s, violations)
 
@@ -78,6 +78,15 @@ class Loop:
         self.q[:n] = s.sim.step(head_qdot, self.dt)
         self.q[n:] = np.clip(self.q[n:] + qdot[n:] * self.dt, m.lower[n:], m.upper[n:])
         self.k += 1
+
+    def _ground_truth_pixels(self, r: np.ndarray) -> np.ndarray:
+        """The target's pixel in every camera, from the *simulated* head: MuJoCo's own camera
+        poses when the sim has them, else the model (which the controller just updated at q)."""
+        m = self.s.model
+        pose = getattr(self.s.sim, "camera_pose", None)
+        if pose is None:
+            return np.array([m.project(c, r) for c in self.cameras])
+        return np.array([project(m.cameras[c], *pose(c), r) for c in self.cameras])
 
     def _record(self, t, r, qdot, uv, tip_err, status, tick_s, violations) -> None:
         L = self.log
@@ -95,7 +104,7 @@ class Loop:
 
     def run(self, duration_s: float | None = None, progress: bool = False) -> RunLog:
         duration = self.s.cfg.run.duration_s if duration_s is None else duration_s
-        ticks = int(math.floor(duration / self.dt + 1e-9))
+        ticks = math.floor(duration / self.dt + 1e-9)
         bar = None
         if progress:
             from tqdm import tqdm

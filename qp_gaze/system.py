@@ -10,6 +10,7 @@ This is the Python API's front door::
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -21,6 +22,9 @@ from qp_gaze.scenarios import Scenario
 from qp_gaze.sim.kinematic import KinematicSim
 from qp_gaze.tasks import TaskSet
 
+if TYPE_CHECKING:
+    from qp_gaze.sim.mujoco import MujocoSim
+
 
 @dataclass
 class System:
@@ -29,7 +33,7 @@ class System:
     tasks: TaskSet
     controller: Controller
     scenario: Scenario
-    sim: KinematicSim
+    sim: KinematicSim | MujocoSim
     q0: np.ndarray  # initial q (head joints + virtual lengths)
 
 
@@ -67,12 +71,19 @@ def build(cfg: Config, mode: str | None = None, sim: str | None = None) -> Syste
             raise ConfigError(str(cfg.source), f"controller.joint_weights.{name}",
                               f"unknown joint; controlled: {model.names}")
     controller = make_controller(cfg.controller, model, tasks, cfg.robot, mode)
-    kind = sim or cfg.sim.kind
-    if kind != "kinematic":
-        raise ConfigError(str(cfg.source), "sim.kind", f"{kind!r} is not available in this "
-                          "build; allowed: kinematic")
     n = model.n_joints
-    simulation = KinematicSim(model.joint_names, model.lower[:n], model.upper[:n])
+    kind = sim or cfg.sim.kind
+    if kind == "mujoco":
+        if cfg.robot.mjcf is None:
+            raise ConfigError(str(cfg.source), "robot.mjcf", "--sim mujoco needs the robot's "
+                              "MJCF scene; give robot.mjcf or use sim.kind: kinematic")
+        from qp_gaze.sim.mujoco import MujocoSim
+
+        simulation = MujocoSim(cfg.robot.mjcf, model.joint_names, model.lower[:n],
+                               model.upper[:n], cfg.sim.physics_hz, cfg.controller.rate_hz,
+                               locked=dict(cfg.robot.locked))
+    else:
+        simulation = KinematicSim(model.joint_names, model.lower[:n], model.upper[:n])
     q0 = initial_configuration(cfg, model)
     simulation.reset(q0[:n])
     return System(cfg, model, tasks, controller, Scenario.from_config(cfg.scenario),

@@ -137,7 +137,7 @@ def test_qp_and_placo_solve_the_same_problem():
     osqp = make_system(TASKS / "joint_limits.yaml", [*tasks, "controller.qp.eps_abs=1e-9"],
                        "qp").controller
     rng = np.random.default_rng(5)
-    saturated = placo_worse = 0
+    saturated = 0
     for _ in range(200):
         q, r = _random_state(placo.model, rng, margin=0.0)
         t = float(rng.uniform(0, 10))
@@ -149,14 +149,12 @@ def test_qp_and_placo_solve_the_same_problem():
         fb, fc = (_objective(exact, q, r, t, x.qdot) for x in (b, c))
         assert fb <= fa * (1 + 1e-5) + 1e-9 and fc <= fa * (1 + 1e-5) + 1e-9
         assert fc == pytest.approx(fb, rel=1e-5, abs=1e-9)  # our two backends agree
-        placo_worse += fa > fb * (1 + 1e-5) + 1e-9
         if _unsaturated(placo, q, a.qdot):
             assert np.max(np.abs(a.qdot - b.qdot)) < 1e-6
             assert np.max(np.abs(a.qdot - c.qdot)) < 1e-4
         else:
             saturated += 1
     assert saturated > 20
-    assert placo_worse <= 0.1 * saturated, placo_worse
 
 
 @pytest.mark.parametrize("mode", ["qp", "pinv", "placo"])

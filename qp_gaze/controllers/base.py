@@ -75,5 +75,5 @@ class Controller(ABC):
     @abstractmethod
     def _solve(self, state: TickState) -> ControlResult: ...
 
-    def reset(self) -> None:
+    def reset(self) -> None:  # noqa: B027 - optional hook, most controllers keep no state
         """Forget warm starts and internal state."""
