@@ -11,7 +11,7 @@ $(VENV)/.installed: pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements.lock
-	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(PY) -m pip install --quiet --no-deps -e .
 	$(PY) -c "import pinocchio, placo, osqp, daqp, proxsuite, mujoco, viser; print('qp_gaze: dependencies import cleanly')"
 	@touch $@
 

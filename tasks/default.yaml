@@ -40,7 +40,7 @@ tasks:
   joint_limits:          # paper III-C retreat beyond threshold·half-range
     enabled: false
     weight: 0.01
-    ka: 5.0              # [1/s]
+    ka: 20.0             # [1/s] (5 is too weak to hold the 0.2 rad head-pitch limit)
     threshold: 0.9
   posture:               # drift back to the rest pose
     weight: 1.0e-4

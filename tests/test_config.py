@@ -124,7 +124,7 @@ def test_base_loop_is_detected(tmp_path):
 
 
 def test_malformed_override():
-    with pytest.raises(ConfigError, match="expected key.path=value"):
+    with pytest.raises(ConfigError, match=r"expected key\.path=value"):
         load_config(TASKS / "default.yaml", ["tasks.gaze.kp"])
     with pytest.raises(ConfigError, match=r"tasks\.gaze\.kp\.x: tasks\.gaze\.kp is not a section"):
         load_config(TASKS / "default.yaml", ["tasks.gaze.kp.x=1"])

@@ -1,4 +1,4 @@
-"""The three controllers on the same problem: agreement, hard limits, strict priority, convergence."""
+"""The three controllers on one problem: agreement, hard limits, strict priority, convergence."""
 
 from __future__ import annotations
 
@@ -132,8 +132,9 @@ def test_qp_and_placo_solve_the_same_problem():
     is ill-conditioned and may differ without either being worse."""
     tasks = ["tasks.nodding.mode=secondary", "tasks.joint_limits.enabled=true"]
     placo = make_system(TASKS / "joint_limits.yaml", tasks, "placo").controller
-    exact = make_system(TASKS / "joint_limits.yaml", [*tasks, "controller.qp.solver=daqp",
-                                                      "controller.qp.eps_abs=1e-9"], "qp").controller
+    exact = make_system(TASKS / "joint_limits.yaml",
+                        [*tasks, "controller.qp.solver=daqp", "controller.qp.eps_abs=1e-9"],
+                        "qp").controller
     osqp = make_system(TASKS / "joint_limits.yaml", [*tasks, "controller.qp.eps_abs=1e-9"],
                        "qp").controller
     rng = np.random.default_rng(5)

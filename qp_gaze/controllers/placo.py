@@ -5,8 +5,8 @@ with position tasks on the two tips, joint-position and velocity limits on (hard
 tasks for the secondary terms. placo's tasks ask for Δq, not q̇, so each velocity request
 A·q̇ = b becomes a target one tick ahead: tip target = x_vm + dt·b, joint target = q + dt·b.
 Weights are the YAML's, as soft tasks, and placo's regularisation is set to
-``controller.qp.damping`` so that both solve the same QP (placo's own strict levels are not used: a hard gaze
-task becomes infeasible as soon as a limit blocks it). q̇ = Δq / dt.
+``controller.qp.damping`` so that both solve the same QP (placo's own strict levels are not
+used: a hard gaze task becomes infeasible as soon as a limit blocks it). q̇ = Δq / dt.
 """
 
 from __future__ import annotations

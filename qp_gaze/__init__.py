@@ -1,0 +1,37 @@
+"""qp_gaze — gaze control of redundant robot heads: the virtual mechanism as a QP."""
+
+from qp_gaze.camera import PinholeCamera
+from qp_gaze.config import Config, load_config
+from qp_gaze.controllers import (
+    Controller,
+    ControlResult,
+    PinvController,
+    QpController,
+    make_controller,
+)
+from qp_gaze.errors import ConfigError, ModelError, NoSolutionFound, QpGazeError
+from qp_gaze.loop import Loop, RunLog
+from qp_gaze.model import HeadModel
+from qp_gaze.system import System, build
+from qp_gaze.tasks import TaskSet
+
+__all__ = [
+    "Config",
+    "ConfigError",
+    "ControlResult",
+    "Controller",
+    "HeadModel",
+    "Loop",
+    "ModelError",
+    "NoSolutionFound",
+    "PinholeCamera",
+    "PinvController",
+    "QpController",
+    "QpGazeError",
+    "RunLog",
+    "System",
+    "TaskSet",
+    "build",
+    "load_config",
+    "make_controller",
+]
