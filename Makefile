@@ -1,5 +1,5 @@
 # The two commands of the README: `make demo` and `make test`. Both build .venv from nothing.
-PYTHON ?= python3.11
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 PY := $(VENV)/bin/python
 export MUJOCO_GL ?= egl
