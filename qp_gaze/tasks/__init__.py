@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from qp_gaze.config import TasksConfig
+from qp_gaze.errors import ConfigError
 from qp_gaze.model import HeadModel
 from qp_gaze.tasks.base import Task, TaskRows, TickState, selection
 from qp_gaze.tasks.gaze import GazeTask
@@ -43,8 +44,6 @@ class TaskSet:
 
     def check_joints(self, model: HeadModel, source: str) -> None:
         """Raise ConfigError if a task names a joint the model does not control."""
-        from qp_gaze.errors import ConfigError
-
         if self.nodding.joint not in model.joint_names:
             raise ConfigError(source, "tasks.nodding.joint", f"{self.nodding.joint!r} is not a "
                               f"controlled joint ({model.joint_names})")
