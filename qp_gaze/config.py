@@ -237,6 +237,44 @@ class ScenarioConfig(_Strict):
         return self
 
 
+class FilterConfig(_Strict):
+    """Constant-velocity Kalman filter on the triangulated target (state r, ṙ)."""
+
+    accel_sigma_m_s2: PosFloat  # process noise: white acceleration σ [m/s²]
+    meas_sigma_m: PosFloat  # measurement noise of a triangulated point σ [m]
+
+
+class PerceptionConfig(_Strict):
+    """How the controller learns r and ṙ.
+
+    ``truth``: the scenario's exact r, ṙ (no vision). ``projected``: the true target projected
+    into the simulated wide cameras + Gaussian pixel noise, then the same triangulation and
+    filter as ``rendered``, which renders both wide cameras, segments the target by colour and
+    triangulates with the *controller's* model of the camera poses.
+    """
+
+    mode: Literal["truth", "projected", "rendered"]
+    rate_hz: Annotated[float, Field(gt=0, le=1000)]
+    pixel_noise_px: NonNegFloat
+    hsv_low: tuple[NonNegFloat, NonNegFloat, NonNegFloat]  # H [deg 0–360), S, V [0–1]
+    hsv_high: tuple[NonNegFloat, NonNegFloat, NonNegFloat]
+    min_blob_px: Annotated[int, Field(ge=1)]
+    filter: FilterConfig
+    hold_s: NonNegFloat  # after losing the target: hold the last estimate this long,
+    predict_s: NonNegFloat  # then extrapolate with the filter's ṙ this long, then rest
+
+
+class ModelErrorsConfig(_Strict):
+    """Perturb the *simulated* head relative to the controller's nominal model (MuJoCo only):
+    every link offset by up to ± link_offset_mm per axis, every joint zero by up to
+    ± joint_offset_deg, every camera mounting by up to ± camera_mount_deg per axis."""
+
+    link_offset_mm: NonNegFloat
+    joint_offset_deg: NonNegFloat
+    camera_mount_deg: NonNegFloat
+    seed: Annotated[int, Field(ge=0)]
+
+
 class SimConfig(_Strict):
     kind: Literal["kinematic", "mujoco"]
     physics_hz: Annotated[float, Field(gt=0, le=100000)]
@@ -257,6 +295,8 @@ class Config(_Strict):
     controller: ControllerConfig
     tasks: TasksConfig
     scenario: ScenarioConfig
+    perception: PerceptionConfig
+    model_errors: ModelErrorsConfig
     sim: SimConfig
     run: RunConfig
     source: Path | None = Field(default=None, exclude=True)

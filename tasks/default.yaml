@@ -59,6 +59,25 @@ scenario:                # target motion, world frame [m]
   times_s: []
   dwell_s: 1.0
 
+perception:             # how the controller learns r, ṙ
+  mode: truth            # truth | projected | rendered
+  rate_hz: 60.0          # vision rate (the paper: 60 Hz)
+  pixel_noise_px: 0.0    # projected mode: Gaussian σ per image coordinate [px]
+  hsv_low: [340.0, 0.5, 0.2]    # rendered mode: target colour, H [deg] (wraps at 360), S, V [0–1]
+  hsv_high: [20.0, 1.0, 1.0]
+  min_blob_px: 3         # smaller blobs are "not seen"
+  filter:                # constant-velocity Kalman filter on the triangulated point
+    accel_sigma_m_s2: 20.0
+    meas_sigma_m: 0.002
+  hold_s: 0.2            # target lost: hold the last estimate,
+  predict_s: 0.5         # then extrapolate this long, then return to rest
+
+model_errors:            # perturb the simulated head (MuJoCo) vs the controller's model
+  link_offset_mm: 0.0
+  joint_offset_deg: 0.0
+  camera_mount_deg: 0.0
+  seed: 0
+
 sim:
   kind: kinematic        # kinematic | mujoco
   physics_hz: 1000.0
