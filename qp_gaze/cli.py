@@ -2,6 +2,8 @@
 
     qp-gaze run TASKS.yaml [--mode qp|pinv|placo] [--sim kinematic|mujoco]
                            [--set key.path=value …] [--out DIR]
+    qp-gaze compare [--out DIR] [--quick]
+    qp-gaze bench [--ticks N] [--json FILE]
 
 Exit codes: 0 done, 2 bad input (the message names file, key path and what is allowed).
 """
@@ -13,7 +15,6 @@ import json
 import sys
 from pathlib import Path
 
-from qp_gaze.config import load_config
 from qp_gaze.controllers import MODES
 from qp_gaze.errors import ConfigError
 
@@ -29,36 +30,50 @@ def _parser() -> argparse.ArgumentParser:
                      metavar="KEY=VALUE", help="override a YAML key, e.g. tasks.gaze.kp=12")
     run.add_argument("--out", type=Path, default=None, help="output folder (default: out/<name>)")
     run.add_argument("--quiet", action="store_true", help="no progress bar, no summary print")
+    cmp_ = sub.add_parser("compare", help="every experiment in every mode → report.md")
+    cmp_.add_argument("--out", type=Path, default=Path("out/compare"))
+    cmp_.add_argument("--quick", action="store_true", help="short versions (for tests)")
+    cmp_.add_argument("--quiet", action="store_true", help="no progress bar")
+    sub.add_parser("bench", help="time the control tick of every mode against placo",
+                   add_help=False)
     return p
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from qp_gaze.loop import Loop
-    from qp_gaze.metrics import summarise, write_outputs
-    from qp_gaze.system import build
+    from qp_gaze.experiment import run_experiment
 
-    cfg = load_config(args.tasks, args.overrides)
-    system = build(cfg, mode=args.mode, sim=args.sim)
     out = args.out or Path("out") / args.tasks.stem
-    log = Loop(system).run(progress=not args.quiet)
-    summary = summarise(log, system.model, cfg.run.settle_s, {
-        "tasks": str(args.tasks), "mode": system.controller.name,
-        "sim": args.sim or cfg.sim.kind, "overrides": list(args.overrides),
-        "nodding": system.tasks.nodding.mode,
-    })
-    write_outputs(out, log, summary)
+    res = run_experiment(args.tasks, args.overrides, args.mode, args.sim, out,
+                         progress=not args.quiet)
     if not args.quiet:
-        print(json.dumps({k: summary[k] for k in ("mode", "pixel_error", "limit_violations",
-                                                    "solver_failures", "tick_us")}, indent=1))
+        s = res.summary
+        print(json.dumps({k: s[k] for k in ("mode", "sim", "perception", "pixel_error",
+                                             "limit_violations", "solver_failures", "tick_us")},
+                         indent=1))
         print(f"wrote {out / 'log.csv'} and {out / 'summary.json'}")
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    from qp_gaze.compare import Compare
+
+    Compare(args.out, quick=args.quick, progress=not args.quiet).run()
+    print(f"wrote {args.out / 'report.md'} and {args.out / 'summary.json'}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["bench"]:
+        from qp_gaze.bench import main as bench_main
+
+        return bench_main(argv[1:])
     args = _parser().parse_args(argv)
     try:
         if args.command == "run":
             return cmd_run(args)
+        if args.command == "compare":
+            return cmd_compare(args)
     except ConfigError as exc:
         print(f"qp-gaze: error: {exc}", file=sys.stderr)
         return 2

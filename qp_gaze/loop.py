@@ -102,14 +102,16 @@ class Loop:
         L.segment_t0.append(self.s.scenario.segment_start(t))
         L.segment.append(self.s.scenario.segment(t))
 
-    def run(self, duration_s: float | None = None, progress: bool = False) -> RunLog:
+    def run(self, duration_s: float | None = None, progress: bool = False,
+            label: str | None = None) -> RunLog:
         duration = self.s.cfg.run.duration_s if duration_s is None else duration_s
         ticks = math.floor(duration / self.dt + 1e-9)
         bar = None
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=ticks, unit="tick", desc=f"{self.s.controller.name}", leave=False)
+            bar = tqdm(total=ticks, unit="tick", desc=label or self.s.controller.name,
+                       leave=False)
         for _ in range(ticks):
             self.tick()
             if bar is not None:

@@ -77,12 +77,18 @@ def build(cfg: Config, mode: str | None = None, sim: str | None = None) -> Syste
         if cfg.robot.mjcf is None:
             raise ConfigError(str(cfg.source), "robot.mjcf", "--sim mujoco needs the robot's "
                               "MJCF scene; give robot.mjcf or use sim.kind: kinematic")
+        from qp_gaze.sim.model_errors import ModelErrors
         from qp_gaze.sim.mujoco import MujocoSim
 
         simulation = MujocoSim(cfg.robot.mjcf, model.joint_names, model.lower[:n],
                                model.upper[:n], cfg.sim.physics_hz, cfg.controller.rate_hz,
-                               locked=dict(cfg.robot.locked))
+                               locked=dict(cfg.robot.locked),
+                               errors=ModelErrors(**cfg.model_errors.model_dump()))
     else:
+        me = cfg.model_errors
+        if me.link_offset_mm or me.joint_offset_deg or me.camera_mount_deg:
+            raise ConfigError(str(cfg.source), "model_errors", "model errors perturb the "
+                              "simulated head and need sim.kind: mujoco (or --sim mujoco)")
         simulation = KinematicSim(model.joint_names, model.lower[:n], model.upper[:n])
     q0 = initial_configuration(cfg, model)
     simulation.reset(q0[:n])

@@ -28,6 +28,8 @@ if (sys.platform.startswith("linux") and "MUJOCO_GL" not in os.environ
 import mujoco
 import numpy as np
 
+from qp_gaze.sim.model_errors import ModelErrors, apply_model_errors
+
 FLIP = np.diag([1.0, -1.0, -1.0])  # MuJoCo camera frame (-z forward, +y up) <-> optical frame
 STEP_TOL_S = 1e-9  # dt must be a whole number of physics steps within this
 
@@ -41,6 +43,9 @@ class MujocoSim:
     control_hz: the rate :meth:`step` is meant to be called at (≤ physics_hz, and a whole
         number of physics steps per tick).
     locked: joint → value [rad or m] for joints held by their servos, not controlled.
+    errors: kinematic model errors of the simulated head (:mod:`qp_gaze.sim.model_errors`);
+        joint zero offsets make the measured q (and the set-points, which live in the same
+        measured coordinates) differ from the true joint angles.
     """
 
     def __init__(
@@ -52,6 +57,7 @@ class MujocoSim:
         physics_hz: float,
         control_hz: float,
         locked: dict[str, float] | None = None,
+        errors: ModelErrors | None = None,
     ) -> None:
         self.joint_names = list(joint_names)
         self.lower = np.asarray(lower, float).copy()
@@ -74,6 +80,8 @@ class MujocoSim:
 
         self.model = mujoco.MjModel.from_xml_path(str(mjcf_path))
         self.model.opt.timestep = self.h
+        self.errors = errors or ModelErrors()
+        self.joint_offset = apply_model_errors(self.model, n, self.errors)
         self.data = mujoco.MjData(self.model)
         m = self.model
 
@@ -126,8 +134,8 @@ class MujocoSim:
 
     @property
     def q(self) -> np.ndarray:
-        """Measured head joint positions, in ``joint_names`` order."""
-        return self.data.qpos[self._qadr].copy()
+        """Measured head joint positions (true angle − zero offset), in ``joint_names`` order."""
+        return self.data.qpos[self._qadr] - self.joint_offset
 
     @property
     def qvel(self) -> np.ndarray:
@@ -149,10 +157,10 @@ class MujocoSim:
         mocap_pos, mocap_quat = d.mocap_pos.copy(), d.mocap_quat.copy()
         mujoco.mj_resetData(self.model, d)
         d.mocap_pos[:], d.mocap_quat[:] = mocap_pos, mocap_quat
-        d.qpos[self._qadr] = q
+        d.qpos[self._qadr] = q + self.joint_offset
         d.qpos[self._lqadr] = self._locked_q
         self.setpoint = q.copy()
-        d.ctrl[self._apos] = q
+        d.ctrl[self._apos] = q + self.joint_offset
         d.ctrl[self._avel] = 0.0
         d.ctrl[self._lapos] = self._locked_q
         d.ctrl[self._lavel] = 0.0
@@ -191,7 +199,7 @@ class MujocoSim:
             new = np.clip(sp + qdot * h, self.lower, self.upper)
             # feed-forward = the set-point's actual rate (0 while it sits on a limit)
             d.ctrl[self._avel] = np.clip((new - sp) / h, self._vel_lo, self._vel_hi)
-            d.ctrl[self._apos] = new
+            d.ctrl[self._apos] = new + self.joint_offset
             sp = new
             mujoco.mj_step(m, d)
         self.setpoint = sp

@@ -1,0 +1,209 @@
+"""``qp-gaze compare``: every experiment of the paper in every mode, one report.
+
+Writes ``DIR/report.md`` (tables and PNG figures in the paper's manner) and
+``DIR/summary.json`` (every run's summary, keyed by experiment and case). ``quick`` runs short
+versions (for the tests): shorter durations, fewer perturbed heads, the same code paths.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from qp_gaze.experiment import Result, run_experiment
+from qp_gaze.metrics import write_atomic
+from qp_gaze.report import (
+    PAPER_TABLE_I,
+    histogram_figure,
+    joints_figure,
+    md_table,
+    pixel_figure,
+)
+
+TASKS = Path(__file__).resolve().parents[1] / "tasks"
+CLOSED_LOOP = ["sim.kind=mujoco", "perception.mode=rendered"]
+
+
+@dataclass
+class Case:
+    label: str
+    mode: str
+    overrides: list[str] = field(default_factory=list)
+
+
+def _narrow_max(summary: dict[str, Any]) -> float:
+    vals = [v["max_px"] for k, v in summary["pixel_error"].items() if "narrow" in k]
+    vals = [v for v in vals if v is not None]
+    return max(vals) if vals else float("nan")
+
+
+class Compare:
+    def __init__(self, out: Path, quick: bool = False, progress: bool = True) -> None:
+        self.out = Path(out)
+        self.quick = quick
+        self.progress = progress
+        self.summary: dict[str, Any] = {"quick": quick}
+        self.sections: list[str] = []
+        self._bar = None
+
+    # ------------------------------------------------------------------ running
+
+    def _run(self, experiment: str, case: Case, tasks: str, extra: list[str]) -> Result:
+        res = run_experiment(TASKS / tasks, [*CLOSED_LOOP, *extra, *case.overrides],
+                             mode=case.mode, label=f"{experiment}: {case.label}")
+        self.summary.setdefault(experiment, {})[case.label] = res.summary
+        if self._bar is not None:
+            self._bar.update()
+        return res
+
+    def _quick(self, full: list[str], quick: list[str]) -> list[str]:
+        return quick if self.quick else full
+
+    # ------------------------------------------------------------------ experiments
+
+    def distance_sweep(self) -> None:
+        cases = [Case("qp", "qp"), Case("pinv", "pinv"), Case("placo", "placo"),
+                 Case("qp, projected perception", "qp", ["perception.mode=projected"])]
+        extra = self._quick([], ["scenario.dwell_s=1.5", "run.duration_s=7.5",
+                                 "run.settle_s=1.0"])
+        results = {c.label: self._run("distance_sweep", c, "distance_sweep.yaml", extra)
+                   for c in cases}
+        rows = []
+        for k, d in enumerate(PAPER_TABLE_I["distance_cm"]):
+            row: list[Any] = [d, f"{PAPER_TABLE_I['u_px'][k]}, {PAPER_TABLE_I['v_px'][k]}"]
+            for c in cases:
+                segs = results[c.label].summary.get("segments", [])
+                seg = next((s for s in segs if s["segment"] == k), None)
+                if seg is None:
+                    row.append("—")
+                    continue
+                lu, lv = seg["left_narrow"]["u_px"], seg["left_narrow"]["v_px"]
+                ru, rv = seg["right_narrow"]["u_px"], seg["right_narrow"]["v_px"]
+                row.append(f"L ({lu:.1f}, {lv:.1f}) R ({ru:.1f}, {rv:.1f})")
+            rows.append(row)
+        header = ["distance [cm]", "paper (u, v)", *[f"{c.label}" for c in cases]]
+        worst = {c.label: _narrow_max(results[c.label].summary) for c in cases}
+        self.sections.append(
+            "## Distance sweep (Table I)\n\nTarget straight ahead of the eyes; its position in "
+            "the narrow images after settling (image centre (320, 240)). The paper measured "
+            "up to 19 px off centre.\n\n" + md_table(header, rows) + "\n\nLargest steady-state "
+            "narrow-image error per case [px]: "
+            + ", ".join(f"{k} {v:.2f}" for k, v in worst.items()) + "\n")
+
+    def nodding(self) -> None:
+        cases = [Case("pinv, disturbance", "pinv", ["tasks.nodding.mode=disturbance"]),
+                 Case("pinv, null space", "pinv", ["tasks.nodding.mode=secondary"]),
+                 Case("qp, disturbance", "qp", ["tasks.nodding.mode=disturbance"]),
+                 Case("qp, soft secondary", "qp", ["tasks.nodding.mode=secondary"]),
+                 Case("qp, strict secondary", "qp", ["tasks.nodding.mode=secondary",
+                                                     "controller.qp.priority=strict"]),
+                 Case("placo, secondary", "placo", ["tasks.nodding.mode=secondary"])]
+        extra = self._quick([], ["run.duration_s=3", "run.settle_s=1"])
+        res = {c.label: self._run("nodding", c, "nodding.yaml", extra) for c in cases}
+        figs = self.out / "figures"
+        runs = {k: (r.log, r.system.model) for k, r in res.items()}
+        pixel_figure({k: v for k, v in runs.items() if k.startswith("pinv")},
+                     figs / "nodding_pinv_pixels.png", "Nodding, pseudoinverse: disturbance vs "
+                     "null space (paper Figs 6–7)")
+        pixel_figure({k: v for k, v in runs.items() if k.startswith("qp")},
+                     figs / "nodding_qp_pixels.png", "Nodding, QP: disturbance vs secondary")
+        joints_figure(runs, figs / "nodding_joints.png", "Neck pitch and the joints that "
+                      "compensate it (paper Fig 5)", ("neck_pitch", "head_pitch", "eye_tilt"))
+        rows = [[k, r.summary["pixel_error"]["left_narrow"]["max_px"],
+                 r.summary["pixel_error"]["left_narrow"]["rms_px"],
+                 r.summary["pixel_error"]["left_wide"]["max_px"],
+                 r.summary["limit_violations"]] for k, r in res.items()]
+        self.sections.append(
+            "## Nodding (III-B, Figs 5–7)\n\nThe neck pitch follows 0.3 rad · sin(2π·0.5 Hz·t), "
+            "either applied to the joint behind the controller's back (disturbance) or given to "
+            "it as a lower-priority task.\n\n"
+            + md_table(["case", "max narrow err [px]", "RMS narrow [px]", "max wide err [px]",
+                        "limit violations"], rows)
+            + "\n\n![pinv](figures/nodding_pinv_pixels.png)\n![qp](figures/nodding_qp_pixels.png)"
+            "\n![joints](figures/nodding_joints.png)\n")
+
+    def joint_limits(self) -> None:
+        cases = [Case("pinv, no limit handling", "pinv", ["tasks.joint_limits.enabled=false"]),
+                 Case("pinv, null-space retreat", "pinv", ["tasks.joint_limits.enabled=true"]),
+                 Case("qp, hard limits", "qp", ["tasks.joint_limits.enabled=false"])]
+        extra = self._quick([], ["run.duration_s=6", "run.settle_s=1"])
+        res = {c.label: self._run("joint_limits", c, "joint_limits.yaml", extra)
+               for c in cases}
+        figs = self.out / "figures"
+        runs = {k: (r.log, r.system.model) for k, r in res.items()}
+        pixel_figure(runs, figs / "joint_limits_pixels.png", "Target in the images, head-pitch "
+                     "limit 0.2 rad (paper Fig 9)")
+        joints_figure(runs, figs / "joint_limits_joints.png", "The most significant joints "
+                      "against their limits (paper Figs 10–11)",
+                      ("head_pitch", "neck_pitch", "eye_tilt"))
+        rows = [[k, r.summary["pixel_error"]["left_narrow"]["max_px"],
+                 r.summary["limit_violations"], r.summary["min_limit_margin_rad"],
+                 r.summary["min_limit_margin_joint"]] for k, r in res.items()]
+        self.sections.append(
+            "## Joint limits (III-C, Figs 9–11)\n\nThe target moves ±1000 mm up and down "
+            "1000 mm in front of the head; the head-pitch limit is 0.2 rad.\n\n"
+            + md_table(["case", "max narrow err [px]", "limit violations", "min margin [rad]",
+                        "joint"], rows)
+            + "\n\n![pixels](figures/joint_limits_pixels.png)\n"
+            "![joints](figures/joint_limits_joints.png)\n")
+
+    def model_errors(self) -> None:
+        heads = 3 if self.quick else 100
+        extra = ["perception.mode=projected", "perception.pixel_noise_px=0.0",
+                 "model_errors.link_offset_mm=3", "model_errors.joint_offset_deg=1",
+                 "model_errors.camera_mount_deg=1", "scenario.dwell_s=1.5",
+                 "run.duration_s=7.5", "run.settle_s=1.0"]
+        errs: dict[str, list[float]] = {"wide-stereo perception (projected)": [],
+                                        "true target position": []}
+        for seed in range(heads):
+            for label, more in (("wide-stereo perception (projected)", []),
+                                ("true target position", ["perception.mode=truth"])):
+                res = run_experiment(TASKS / "distance_sweep.yaml",
+                                     [*CLOSED_LOOP, *extra, *more, f"model_errors.seed={seed}"],
+                                     mode="qp", label=f"model errors: head {seed}")
+                errs[label].append(_narrow_max(res.summary))
+                if self._bar is not None:
+                    self._bar.update()
+        stats = {k: {"median_px": float(np.nanmedian(v)), "p95_px": float(np.nanpercentile(v, 95)),
+                     "max_px": float(np.nanmax(v)), "heads": len(v)} for k, v in errs.items()}
+        self.summary["model_errors"] = {"stats": stats, "per_head_max_px": errs}
+        histogram_figure({k: np.asarray(v) for k, v in errs.items()},
+                         self.out / "figures" / "model_errors.png",
+                         f"{heads} perturbed heads (±3 mm, ±1°): worst narrow error per sweep",
+                         "max narrow-image error over the distance sweep [px]")
+        rows = [[k, s["heads"], s["median_px"], s["p95_px"], s["max_px"]]
+                for k, s in stats.items()]
+        self.sections.append(
+            "## Model errors\n\nThe simulated head differs from the controller's model: every "
+            "link offset by up to ±3 mm per axis, every joint zero and camera mounting by up to "
+            "±1°. The target is triangulated from the wide cameras *through the same wrong "
+            "model*, or — for contrast — given to the controller exactly.\n\n"
+            + md_table(["target from", "heads", "median [px]", "95th pct [px]", "max [px]"],
+                       rows) + "\n\n![errors](figures/model_errors.png)\n")
+
+    # ------------------------------------------------------------------ all
+
+    def run(self) -> dict[str, Any]:
+        from tqdm import tqdm
+
+        total = 4 + 6 + 3 + 2 * (3 if self.quick else 100)
+        self._bar = tqdm(total=total, unit="run", desc="compare", disable=not self.progress)
+        try:
+            self.distance_sweep()
+            self.nodding()
+            self.joint_limits()
+            self.model_errors()
+        finally:
+            self._bar.close()
+            self._bar = None
+        head = ("# qp_gaze — the paper's experiments\n\nMade by `qp-gaze compare"
+                + (" --quick" if self.quick else "") + "`: MuJoCo closed loop, rendered wide-"
+                "stereo perception unless stated, control 100 Hz, vision 60 Hz.\n")
+        write_atomic(self.out / "report.md", head + "\n" + "\n".join(self.sections))
+        write_atomic(self.out / "summary.json", json.dumps(self.summary, indent=1,
+                                                           default=float) + "\n")
+        return self.summary
