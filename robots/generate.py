@@ -176,7 +176,7 @@ def _eye_joints(side: str, y: float) -> list[Joint]:
 
 def _neck(name: str, parent: str, child: str, xyz, axis, limit: float) -> Joint:
     return Joint(name, "revolute", parent, child, xyz, axis=axis, lower=-limit, upper=limit,
-                 velocity=2.5, effort=10.0, damping=0.5, armature=0.01, kp=60.0, kv=3.0)
+                 velocity=2.5, effort=10.0, damping=0.5, armature=0.01, kp=600.0, kv=30.0)
 
 
 FOVEATED_HEAD = Robot(

@@ -44,11 +44,11 @@ def _full_q(model, q_head: np.ndarray) -> np.ndarray:
 def test_servo_tracks_sinusoidal_velocity_command(head):
     """0.3 rad at 0.5 Hz on neck_pitch, commanded as velocity, 4 s at 100 Hz / 500 Hz physics.
 
-    Measured (kp 60, kv 3, gravcomp): start-up transient 0.045 rad at t = 0.09 s (the command
-    starts with a velocity step of 0.94 rad/s), then 0.0187 rad peak — the inertial lag of a
-    PD servo, A·(ω/ωn)² with ωn = √(kp/I) ≈ 13.5 rad/s, that velocity feed-forward cannot
-    remove. Without feed-forward it would be ≈ (kv + b)·v/kp ≈ 0.055 rad; without gravcomp
-    0.092 rad.
+    Measured (neck kp 600, kv 30, gravcomp): start-up transient 0.014 rad (the command starts
+    with a velocity step of 0.94 rad/s), then 0.0017 rad peak — the inertial lag of a PD servo,
+    A·(ω/ωn)² with ωn = √(kp/I) ≈ 43 rad/s, that velocity feed-forward cannot remove. With the
+    first gains (kp 60) it was 0.045 / 0.019 rad, and the nodding experiment's narrow-image
+    error 14 px instead of 1.2 px.
     """
     _, model, sim = head
     n = model.n_joints
@@ -66,15 +66,15 @@ def test_servo_tracks_sinusoidal_velocity_command(head):
         others.append(np.abs(q))
     err = np.abs(np.array(err))
     # The other joints hold still, up to the reaction of the swinging neck on head_pitch (same
-    # axis, kp 60: 0.0097 rad peak at start-up, 0.0041 rad steady); the eyes (kp 4) stay put.
+    # axis: 0.0019 rad peak at start-up, 0.0004 rad steady); the eyes (kp 4) stay put.
     others = np.array(others)
     hp = model.index("head_pitch")
-    assert others[:, hp].max() <= 0.015 and others[100:, hp].max() <= 0.006
+    assert others[:, hp].max() <= 0.004 and others[100:, hp].max() <= 0.001
     rest = [j for j in range(n) if j not in (i, hp)]
     assert others[:, rest].max() <= 2e-3
     assert abs(sim.time - 4.0) <= 1e-12
-    assert err.max() <= 0.05, err.max()
-    assert err[100:].max() <= 0.02, err[100:].max()  # steady state (t ≥ 1 s)
+    assert err.max() <= 0.02, err.max()
+    assert err[100:].max() <= 0.003, err[100:].max()  # steady state (t ≥ 1 s)
     # stop: the servo settles on its set-point without ringing or offset (gravcomp)
     for _ in range(100):
         q = sim.step(np.zeros(n), dt)

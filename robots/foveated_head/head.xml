@@ -94,17 +94,17 @@
     </body>
   </worldbody>
   <actuator>
-    <position name="neck_pitch_pos" joint="neck_pitch" kp="60.0" kv="0.0" ctrlrange="-0.7 0.7"/>
-    <position name="neck_roll_pos" joint="neck_roll" kp="60.0" kv="0.0" ctrlrange="-0.5 0.5"/>
-    <position name="neck_yaw_pos" joint="neck_yaw" kp="60.0" kv="0.0" ctrlrange="-1.2 1.2"/>
-    <position name="head_pitch_pos" joint="head_pitch" kp="60.0" kv="0.0" ctrlrange="-0.5 0.5"/>
+    <position name="neck_pitch_pos" joint="neck_pitch" kp="600.0" kv="0.0" ctrlrange="-0.7 0.7"/>
+    <position name="neck_roll_pos" joint="neck_roll" kp="600.0" kv="0.0" ctrlrange="-0.5 0.5"/>
+    <position name="neck_yaw_pos" joint="neck_yaw" kp="600.0" kv="0.0" ctrlrange="-1.2 1.2"/>
+    <position name="head_pitch_pos" joint="head_pitch" kp="600.0" kv="0.0" ctrlrange="-0.5 0.5"/>
     <position name="eye_tilt_pos" joint="eye_tilt" kp="4.0" kv="0.0" ctrlrange="-0.6 0.6"/>
     <position name="left_eye_pan_pos" joint="left_eye_pan" kp="4.0" kv="0.0" ctrlrange="-0.8 0.8"/>
     <position name="right_eye_pan_pos" joint="right_eye_pan" kp="4.0" kv="0.0" ctrlrange="-0.8 0.8"/>
-    <velocity name="neck_pitch_vel" joint="neck_pitch" kv="3.0" ctrlrange="-2.5 2.5"/>
-    <velocity name="neck_roll_vel" joint="neck_roll" kv="3.0" ctrlrange="-2.5 2.5"/>
-    <velocity name="neck_yaw_vel" joint="neck_yaw" kv="3.0" ctrlrange="-2.5 2.5"/>
-    <velocity name="head_pitch_vel" joint="head_pitch" kv="3.0" ctrlrange="-2.5 2.5"/>
+    <velocity name="neck_pitch_vel" joint="neck_pitch" kv="30.0" ctrlrange="-2.5 2.5"/>
+    <velocity name="neck_roll_vel" joint="neck_roll" kv="30.0" ctrlrange="-2.5 2.5"/>
+    <velocity name="neck_yaw_vel" joint="neck_yaw" kv="30.0" ctrlrange="-2.5 2.5"/>
+    <velocity name="head_pitch_vel" joint="head_pitch" kv="30.0" ctrlrange="-2.5 2.5"/>
     <velocity name="eye_tilt_vel" joint="eye_tilt" kv="0.1" ctrlrange="-6.0 6.0"/>
     <velocity name="left_eye_pan_vel" joint="left_eye_pan" kv="0.1" ctrlrange="-6.0 6.0"/>
     <velocity name="right_eye_pan_vel" joint="right_eye_pan" kv="0.1" ctrlrange="-6.0 6.0"/>
