@@ -1,9 +1,12 @@
 """The control loop at the controller rate, and its log.
 
-Per tick k (t = k·dt): the scenario gives r, ṙ; the controller turns q = [q_head, l] into q̇;
-nodding as a *disturbance* then overrides the nodding joint's velocity behind the controller's
-back; the sim integrates the head joints, the loop integrates the virtual lengths (they are the
-controller's own state). Each row of the log holds the state at t and the command sent at t.
+Per tick k (t = k·dt): the scenario moves the true target; at the vision rate perception takes
+a frame (``truth`` mode: every tick) and gives the controller its estimate r̂, ṙ̂; the controller
+turns q = [q_head, l] into q̇ — or, once perception has lost the target for longer than it may
+hold and predict, the head returns to its rest pose; nodding as a *disturbance* then overrides
+the nodding joint's velocity behind the controller's back; the sim integrates the head joints,
+the loop the virtual lengths (they are the controller's own state). Each row of the log holds
+the state at t and the command sent at t.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from qp_gaze.camera import project
+from qp_gaze.controllers import ControlResult
 from qp_gaze.system import System
 
 VIOLATION_TOL = 1e-9  # [rad or m] a command beyond a limit by more than this is a violation
@@ -25,6 +29,8 @@ class RunLog:
     cameras: list[str]
     t: list[float] = field(default_factory=list)
     r: list[np.ndarray] = field(default_factory=list)
+    r_est: list[np.ndarray] = field(default_factory=list)
+    perception: list[str] = field(default_factory=list)
     q: list[np.ndarray] = field(default_factory=list)
     qdot: list[np.ndarray] = field(default_factory=list)
     uv: list[np.ndarray] = field(default_factory=list)  # (n_cameras, 2) per tick
@@ -37,7 +43,7 @@ class RunLog:
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(getattr(self, k)) for k in
-                ("t", "r", "q", "qdot", "uv", "tip_error_m", "tick_s", "violations",
+                ("t", "r", "r_est", "q", "qdot", "uv", "tip_error_m", "tick_s", "violations",
                  "segment_t0", "segment")}
 
 
@@ -53,6 +59,9 @@ class Loop:
         self.cameras = list(m.cameras)
         self.log = RunLog(m.names, self.cameras)
         self._nod_index = m.index(system.tasks.nodding.joint)
+        self._vision_dt = 1.0 / system.cfg.perception.rate_hz
+        self._next_vision = 0.0
+        self.estimate = None  # the perception's latest Estimate
 
     @property
     def t(self) -> float:
@@ -62,13 +71,24 @@ class Loop:
         s, m, n, t = self.s, self.s.model, self.s.model.n_joints, self.t
         r, rdot = s.scenario.target(t)
         s.sim.set_target(r)
-        res = s.controller.step(self.q, r, rdot, t)
+        p = s.perception
+        if p.mode == "truth" or t >= self._next_vision - 1e-9:
+            p.observe(t, self.q, s.sim, r, rdot)
+            while self._next_vision <= t + 1e-9:
+                self._next_vision += self._vision_dt
+        est = self.estimate = p.estimate(t)
+        if est.status == "lost":
+            res = self._return_to_rest()
+        else:
+            res = s.controller.step(self.q, est.r, est.rdot, t)
         qdot = res.qdot if np.all(np.isfinite(res.qdot)) else np.zeros(m.nq)
         cmd = self.q + qdot * self.dt
         violations = int(np.sum((cmd < m.lower - VIOLATION_TOL) | (cmd > m.upper + VIOLATION_TOL)))
         uv = self._ground_truth_pixels(r)
         tip_err = max(float(np.linalg.norm(m.tip_position(e) - r)) for e in range(len(m.eyes)))
         self._record(t, r, qdot, uv, tip_err, res.status, res.solve_time_s, violations)
+        self.log.r_est.append(est.r.copy())
+        self.log.perception.append(est.status)
 
         head_qdot = qdot[:n].copy()
         nod = s.tasks.nodding
@@ -78,6 +98,16 @@ class Loop:
         self.q[:n] = s.sim.step(head_qdot, self.dt)
         self.q[n:] = np.clip(self.q[n:] + qdot[n:] * self.dt, m.lower[n:], m.upper[n:])
         self.k += 1
+
+    def _return_to_rest(self) -> ControlResult:
+        """Target lost: every head joint back to rest at the posture gain, inside the bounds."""
+        s, m, n = self.s, self.s.model, self.s.model.n_joints
+        qdot = np.zeros(m.nq)
+        gain = s.tasks.posture.gain or 1.0
+        qdot[:n] = gain * (m.rest[:n] - self.q[:n])
+        lb, ub = s.controller.velocity_bounds(self.q)
+        m.update(self.q)
+        return ControlResult(np.clip(qdot, lb, ub), "lost: returning to rest")
 
     def _ground_truth_pixels(self, r: np.ndarray) -> np.ndarray:
         """The target's pixel in every camera, from the *simulated* head: MuJoCo's own camera

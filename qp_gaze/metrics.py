@@ -55,7 +55,13 @@ def summarise(log: RunLog, model: HeadModel, settle_s: float, extra: dict[str, A
     out["min_limit_margin_rad"] = _f(np.min(margin))
     out["min_limit_margin_joint"] = model.joint_names[j]
     out["limit_violations"] = int(np.sum(a["violations"]))
-    failures = [s for s in log.status if s != "solved"]
+    failures = [s for s in log.status if s.startswith("fallback")]
+    counts: dict[str, int] = {}
+    for status in log.perception:
+        counts[status] = counts.get(status, 0) + 1
+    out["perception_ticks"] = counts
+    est_err = np.linalg.norm(a["r_est"] - a["r"], axis=1)[ss]
+    out["estimate_error_m"] = {"max": _f(np.max(est_err)), "rms": _f(np.sqrt(np.mean(est_err**2)))}
     out["solver_failures"] = len(failures)
     if failures:
         out["first_failure"] = failures[0]
@@ -95,12 +101,13 @@ def csv_text(log: RunLog) -> str:
     header += [f"q.{j}" for j in log.joint_names] + [f"qd.{j}" for j in log.joint_names]
     for cam in log.cameras:
         header += [f"u.{cam}", f"v.{cam}"]
-    header += ["tip_error_m", "tick_us", "status"]
+    header += ["est_x", "est_y", "est_z", "perception", "tip_error_m", "tick_us", "status"]
     w.writerow(header)
     for k in range(len(log.t)):
         row = [f"{a['t'][k]:.4f}", *(f"{x:.6f}" for x in a["r"][k])]
         row += [f"{x:.9g}" for x in a["q"][k]] + [f"{x:.9g}" for x in a["qdot"][k]]
         row += [f"{x:.4f}" if np.isfinite(x) else "nan" for x in a["uv"][k].ravel()]
+        row += [f"{x:.6f}" for x in a["r_est"][k]] + [log.perception[k]]
         row += [f"{a['tip_error_m'][k]:.3e}", f"{a['tick_s'][k] * 1e6:.1f}", log.status[k]]
         w.writerow(row)
     return buf.getvalue()

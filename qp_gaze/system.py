@@ -18,6 +18,7 @@ from qp_gaze.config import Config
 from qp_gaze.controllers import Controller, make_controller
 from qp_gaze.errors import ConfigError
 from qp_gaze.model import HeadModel
+from qp_gaze.perception import Perception
 from qp_gaze.scenarios import Scenario
 from qp_gaze.sim.kinematic import KinematicSim
 from qp_gaze.tasks import TaskSet
@@ -34,6 +35,7 @@ class System:
     controller: Controller
     scenario: Scenario
     sim: KinematicSim | MujocoSim
+    perception: Perception
     q0: np.ndarray  # initial q (head joints + virtual lengths)
 
 
@@ -90,7 +92,11 @@ def build(cfg: Config, mode: str | None = None, sim: str | None = None) -> Syste
             raise ConfigError(str(cfg.source), "model_errors", "model errors perturb the "
                               "simulated head and need sim.kind: mujoco (or --sim mujoco)")
         simulation = KinematicSim(model.joint_names, model.lower[:n], model.upper[:n])
+    try:
+        perception = Perception.from_config(cfg.perception, model, seed=cfg.run.seed)
+    except ConfigError as exc:
+        raise ConfigError(str(cfg.source), exc.key, exc.message) from None
     q0 = initial_configuration(cfg, model)
     simulation.reset(q0[:n])
     return System(cfg, model, tasks, controller, Scenario.from_config(cfg.scenario),
-                  simulation, q0)
+                  simulation, perception, q0)
