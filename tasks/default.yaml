@@ -67,7 +67,7 @@ perception:             # how the controller learns r, ṙ
   hsv_high: [20.0, 1.0, 1.0]
   min_blob_px: 3         # smaller blobs are "not seen"
   filter:                # constant-velocity Kalman filter on the triangulated point
-    accel_sigma_m_s2: 20.0
+    accel_sigma_m_s2: 2.0   # white-acceleration σ [m/s²]: lower = smoother ṙ, slower to follow
     meas_sigma_m: 0.002
   hold_s: 0.2            # target lost: hold the last estimate,
   predict_s: 0.5         # then extrapolate this long, then return to rest

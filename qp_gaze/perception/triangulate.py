@@ -1,0 +1,82 @@
+"""Two-view triangulation: the midpoint of the common perpendicular of the two viewing rays.
+
+Camera i at pose (R_i, p_i) (world ← optical frame) sees the target at pixel (u_i, v_i); its
+viewing ray is x_i(s) = p_i + s·d_i with the unit direction
+
+    d_i = R_i · n(((u_i − cx)/fx, (v_i − cy)/fy, 1)),      n(a) = a / ‖a‖,
+
+so s_i is the distance [m] from the optical centre along the ray. With w = p_1 − p_2,
+b = d_1·d_2, d = d_1·w, e = d_2·w, the closest points of the two (infinite) lines are at
+
+    s_1 = (b·e − d) / (1 − b²),      s_2 = (e − b·d) / (1 − b²),
+
+the estimate is their midpoint ½(x_1(s_1) + x_2(s_2)) and the residual is the ray-to-ray
+distance ‖x_1(s_1) − x_2(s_2)‖ [m] (0 for exact projections of one point).
+
+Chosen over the linear DLT because its residual is a distance in metres, it needs no projection
+matrices and it degrades gracefully; the two agree for exact data. Rejected (None): rays
+closer to parallel than ``min_angle_rad`` (1 − b² < sin² of it; the depth is then ill-posed —
+1e-3 rad is ≈ 90 m for a 9 cm baseline) and closest points at or behind an optical centre
+(s_i ≤ ``min_range_m``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from qp_gaze.camera import PinholeCamera
+
+Pose = tuple[np.ndarray, np.ndarray]
+
+
+def viewing_ray(camera: PinholeCamera, pose: Pose, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(origin [m], unit direction) in the world of the ray through pixel ``uv``."""
+    R, p = pose
+    return np.asarray(p, float), np.asarray(R, float) @ camera.ray_local(np.asarray(uv, float))
+
+
+def triangulate(
+    cams: tuple[PinholeCamera, PinholeCamera],
+    poses: tuple[Pose, Pose],
+    uv1: np.ndarray,
+    uv2: np.ndarray,
+    min_angle_rad: float = 1e-3,
+    min_range_m: float = 1e-6,
+) -> tuple[np.ndarray, float] | None:
+    """World point [m] seen at ``uv1`` in ``cams[0]`` and ``uv2`` in ``cams[1]``.
+
+    Args:
+        cams: intrinsics of the two cameras.
+        poses: ((R_1, p_1), (R_2, p_2)), world ← optical frame, e.g. from
+            :meth:`HeadModel.camera_pose`.
+        uv1, uv2: pixels (u, v) [px], continuous coordinates.
+        min_angle_rad: reject rays more parallel than this.
+        min_range_m: reject closest points nearer than this along either ray (behind a camera).
+
+    Returns:
+        (point_w, residual_m): the midpoint of the closest points and the ray-to-ray distance,
+        or None if a pixel is not finite, the rays are near-parallel or the point is behind a
+        camera.
+    """
+    uv1 = np.asarray(uv1, float)
+    uv2 = np.asarray(uv2, float)
+    if not (np.all(np.isfinite(uv1)) and np.all(np.isfinite(uv2))):
+        return None
+    c1, d1 = viewing_ray(cams[0], poses[0], uv1)
+    c2, d2 = viewing_ray(cams[1], poses[1], uv2)
+    w = c1 - c2
+    b = float(d1 @ d2)
+    d = float(d1 @ w)
+    e = float(d2 @ w)
+    den = 1.0 - b * b
+    if den <= math.sin(min_angle_rad) ** 2:
+        return None
+    s1 = (b * e - d) / den
+    s2 = (e - b * d) / den
+    if s1 <= min_range_m or s2 <= min_range_m:
+        return None
+    x1 = c1 + s1 * d1
+    x2 = c2 + s2 * d2
+    return 0.5 * (x1 + x2), float(np.linalg.norm(x1 - x2))
