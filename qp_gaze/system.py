@@ -92,6 +92,10 @@ def build(cfg: Config, mode: str | None = None, sim: str | None = None) -> Syste
             raise ConfigError(str(cfg.source), "model_errors", "model errors perturb the "
                               "simulated head and need sim.kind: mujoco (or --sim mujoco)")
         simulation = KinematicSim(model.joint_names, model.lower[:n], model.upper[:n])
+    if cfg.perception.mode == "rendered" and kind != "mujoco":
+        raise ConfigError(str(cfg.source), "perception.mode", "rendered perception needs "
+                          "images: use sim.kind: mujoco (--sim mujoco), or perception.mode "
+                          "projected or truth with the kinematic sim")
     try:
         perception = Perception.from_config(cfg.perception, model, seed=cfg.run.seed)
     except ConfigError as exc:

@@ -1,6 +1,8 @@
 # Paper Table I: the target straight ahead of the eyes at 30, 50, 100, 200 and 400 cm,
 # each held for dwell_s; the narrow-image position is read after settling.
 base: default.yaml
+sim: {kind: mujoco}          # the paper's closed loop: MuJoCo, and the target seen by
+perception: {mode: rendered} # the wide stereo pair (--sim kinematic needs perception.mode=truth)
 scenario:
   kind: steps
   points_m:

@@ -2,6 +2,8 @@
 # in the foveal images. tasks.nodding.mode: secondary (redundancy exploited) or disturbance
 # (applied to the joint behind the controller's back). Compare with --set tasks.nodding.mode=...
 base: default.yaml
+sim: {kind: mujoco}          # the paper's closed loop: MuJoCo, and the target seen by
+perception: {mode: rendered} # the wide stereo pair (--sim kinematic needs perception.mode=truth)
 tasks:
   nodding:
     mode: secondary

@@ -15,6 +15,9 @@ from qp_gaze.system import build, build_model
 
 ROOT = Path(__file__).resolve().parents[1]
 TASKS = ROOT / "tasks"
+# The paper's experiment files run the MuJoCo closed loop with rendered perception; tests that
+# only need the control behaviour run them kinematically with the true target.
+KINEMATIC = ("sim.kind=kinematic", "perception.mode=truth")
 HEADS = {"foveated_head": TASKS / "default.yaml", "pan_tilt": TASKS / "pan_tilt.yaml"}
 
 

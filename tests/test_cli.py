@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from qp_gaze.cli import main
-from tests.conftest import TASKS
+from tests.conftest import KINEMATIC, TASKS
+
+FAST = [x for kv in KINEMATIC for x in ('--set', kv)]
 
 
 def _run(tmp_path, name, *args):
@@ -19,7 +21,8 @@ def _run(tmp_path, name, *args):
 
 
 def test_run_writes_the_log_and_summary(tmp_path):
-    out, summary = _run(tmp_path, "qp", str(TASKS / "nodding.yaml"), "--set", "run.duration_s=3")
+    out, summary = _run(tmp_path, "qp", str(TASKS / "nodding.yaml"), *FAST, "--set",
+                        "run.duration_s=3")
     with (out / "log.csv").open() as f:
         rows = list(csv.reader(f))
     header = rows[0]
@@ -41,7 +44,7 @@ def test_run_writes_the_log_and_summary(tmp_path):
 def test_nodding_summaries_show_the_difference(tmp_path):
     """Nodding as a secondary task keeps the narrow images centred; as a disturbance it
     does not — in qp and in pinv (paper III-B)."""
-    short = ["--set", "run.duration_s=4"]
+    short = [*FAST, "--set", "run.duration_s=4"]
     err = {}
     for mode in ("qp", "pinv"):
         for nod in ("secondary", "disturbance"):
@@ -55,7 +58,7 @@ def test_nodding_summaries_show_the_difference(tmp_path):
 
 
 def test_joint_limit_experiment_qp_holds_the_limit_pinv_does_not(tmp_path):
-    base = [str(TASKS / "joint_limits.yaml"), "--set", "run.duration_s=8"]
+    base = [str(TASKS / "joint_limits.yaml"), *FAST, "--set", "run.duration_s=8"]
     _, qp = _run(tmp_path, "qp", *base, "--mode", "qp")
     _, pinv = _run(tmp_path, "pinv", *base, "--mode", "pinv", "--set",
                    "tasks.joint_limits.enabled=false")

@@ -7,7 +7,7 @@ import pytest
 
 from qp_gaze.loop import Loop
 from qp_gaze.tasks import TickState
-from tests.conftest import TASKS, make_system
+from tests.conftest import KINEMATIC, TASKS, make_system
 
 SOLVERS = ["osqp", "daqp", "proxsuite"]
 
@@ -58,7 +58,7 @@ def test_qp_equals_pinv_when_unconstrained(solver, priority):
 def test_qp_never_leaves_the_limits(solver, priority, ticks):
     """A new random target every tick — in front, behind, inside the head, 100 m away — and
     the experiment's tightened head-pitch limit: no command ever crosses a limit."""
-    s = make_system(TASKS / "joint_limits.yaml", [f"controller.qp.solver={solver}",
+    s = make_system(TASKS / "joint_limits.yaml", [*KINEMATIC, f"controller.qp.solver={solver}",
                                                    f"controller.qp.priority={priority}",
                                                    "tasks.nodding.mode=secondary"], mode="qp")
     loop = Loop(s)
@@ -92,7 +92,8 @@ def test_strict_priority_leaves_the_gaze_untouched_while_nodding():
     neck pitch follows A·sin(ωt); the soft form does trade some gaze for nodding."""
     residual = {}
     for priority in ("strict", "soft"):
-        s = make_system(TASKS / "nodding.yaml", [f"controller.qp.priority={priority}"], "qp")
+        s = make_system(TASKS / "nodding.yaml", [*KINEMATIC, f"controller.qp.priority={priority}"],
+                        "qp")
         loop = Loop(s)
         worst = 0.0
         pitch_err = []
@@ -130,7 +131,7 @@ def test_qp_and_placo_solve_the_same_problem():
     active) the q̇ agree to 1e-6 rad/s (DAQP) / 1e-4 (OSQP, first order); everywhere the
     objective values agree to 1e-5 relative — along directions only λ = 1e-6 pins down, q̇ itself
     is ill-conditioned and may differ without either being worse."""
-    tasks = ["tasks.nodding.mode=secondary", "tasks.joint_limits.enabled=true"]
+    tasks = [*KINEMATIC, "tasks.nodding.mode=secondary", "tasks.joint_limits.enabled=true"]
     placo = make_system(TASKS / "joint_limits.yaml", tasks, "placo").controller
     exact = make_system(TASKS / "joint_limits.yaml",
                         [*tasks, "controller.qp.solver=daqp", "controller.qp.eps_abs=1e-9"],
