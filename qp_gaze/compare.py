@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -52,8 +52,12 @@ class Compare:
 
     # ------------------------------------------------------------------ running
 
-    def _run(self, experiment: str, case: Case, tasks: str, extra: list[str]) -> Result:
-        res = run_experiment(TASKS / tasks, [*CLOSED_LOOP, *extra, *case.overrides],
+    def _run(self, experiment: str, case: Case, tasks: str, extra: list[str],
+             render: bool = False) -> Result:
+        # --quick renders only where asked (one case) and projects elsewhere: same pipeline
+        # after the pixels, a fraction of the time.
+        fast = ["perception.mode=projected"] if self.quick and not render else []
+        res = run_experiment(TASKS / tasks, [*CLOSED_LOOP, *fast, *extra, *case.overrides],
                              mode=case.mode, label=f"{experiment}: {case.label}")
         self.summary.setdefault(experiment, {})[case.label] = res.summary
         if self._bar is not None:
@@ -68,10 +72,10 @@ class Compare:
     def distance_sweep(self) -> None:
         cases = [Case("qp", "qp"), Case("pinv", "pinv"), Case("placo", "placo"),
                  Case("qp, projected perception", "qp", ["perception.mode=projected"])]
-        extra = self._quick([], ["scenario.dwell_s=1.5", "run.duration_s=7.5",
+        extra = self._quick([], ["scenario.dwell_s=1.2", "run.duration_s=6.0",
                                  "run.settle_s=1.0"])
-        results = {c.label: self._run("distance_sweep", c, "distance_sweep.yaml", extra)
-                   for c in cases}
+        results = {c.label: self._run("distance_sweep", c, "distance_sweep.yaml", extra,
+                                      render=c.label == "qp") for c in cases}
         rows = []
         for k, d in enumerate(PAPER_TABLE_I["distance_cm"]):
             row: list[Any] = [d, f"{PAPER_TABLE_I['u_px'][k]}, {PAPER_TABLE_I['v_px'][k]}"]
@@ -102,7 +106,7 @@ class Compare:
                  Case("qp, strict secondary", "qp", ["tasks.nodding.mode=secondary",
                                                      "controller.qp.priority=strict"]),
                  Case("placo, secondary", "placo", ["tasks.nodding.mode=secondary"])]
-        extra = self._quick([], ["run.duration_s=3", "run.settle_s=1"])
+        extra = self._quick([], ["run.duration_s=2.5", "run.settle_s=1"])
         res = {c.label: self._run("nodding", c, "nodding.yaml", extra) for c in cases}
         figs = self.out / "figures"
         runs = {k: (r.log, r.system.model) for k, r in res.items()}
@@ -130,7 +134,7 @@ class Compare:
         cases = [Case("pinv, no limit handling", "pinv", ["tasks.joint_limits.enabled=false"]),
                  Case("pinv, null-space retreat", "pinv", ["tasks.joint_limits.enabled=true"]),
                  Case("qp, hard limits", "qp", ["tasks.joint_limits.enabled=false"])]
-        extra = self._quick([], ["run.duration_s=6", "run.settle_s=1"])
+        extra = self._quick([], ["run.duration_s=4", "run.settle_s=1"])
         res = {c.label: self._run("joint_limits", c, "joint_limits.yaml", extra)
                for c in cases}
         figs = self.out / "figures"
@@ -151,46 +155,67 @@ class Compare:
             + "\n\n![pixels](figures/joint_limits_pixels.png)\n"
             "![joints](figures/joint_limits_joints.png)\n")
 
+    KINDS: ClassVar[dict[str, list[str]]] = {
+        "all: links ±3 mm, joint zeros ±1°, camera mounts ±1°": [
+            "model_errors.link_offset_mm=3", "model_errors.joint_offset_deg=1",
+            "model_errors.camera_mount_deg=1"],
+        "links ±3 mm": ["model_errors.link_offset_mm=3"],
+        "joint zeros ±1°": ["model_errors.joint_offset_deg=1"],
+        "camera mounts ±1°": ["model_errors.camera_mount_deg=1"],
+    }
+
+    def _heads(self, kind: str) -> int:
+        first = kind == next(iter(self.KINDS))
+        return (2 if first else 1) if self.quick else (100 if first else 20)
+
     def model_errors(self) -> None:
-        heads = 3 if self.quick else 100
-        extra = ["perception.mode=projected", "perception.pixel_noise_px=0.0",
-                 "model_errors.link_offset_mm=3", "model_errors.joint_offset_deg=1",
-                 "model_errors.camera_mount_deg=1", "scenario.dwell_s=1.5",
-                 "run.duration_s=7.5", "run.settle_s=1.0"]
-        errs: dict[str, list[float]] = {"wide-stereo perception (projected)": [],
-                                        "true target position": []}
-        for seed in range(heads):
-            for label, more in (("wide-stereo perception (projected)", []),
-                                ("true target position", ["perception.mode=truth"])):
-                res = run_experiment(TASKS / "distance_sweep.yaml",
-                                     [*CLOSED_LOOP, *extra, *more, f"model_errors.seed={seed}"],
-                                     mode="qp", label=f"model errors: head {seed}")
-                errs[label].append(_narrow_max(res.summary))
-                if self._bar is not None:
-                    self._bar.update()
-        stats = {k: {"median_px": float(np.nanmedian(v)), "p95_px": float(np.nanpercentile(v, 95)),
-                     "max_px": float(np.nanmax(v)), "heads": len(v)} for k, v in errs.items()}
-        self.summary["model_errors"] = {"stats": stats, "per_head_max_px": errs}
-        histogram_figure({k: np.asarray(v) for k, v in errs.items()},
+        base = ["perception.mode=projected", "perception.pixel_noise_px=0.0",
+                "scenario.dwell_s=1.5", "run.duration_s=7.5", "run.settle_s=1.0"]
+        if self.quick:
+            base += ["scenario.dwell_s=1.2", "run.duration_s=6.0"]
+        sources = {"wide stereo (projected)": [], "true position": ["perception.mode=truth"]}
+        errs: dict[str, dict[str, list[float]]] = {}
+        for kind, errors in self.KINDS.items():
+            errs[kind] = {src: [] for src in sources}
+            for seed in range(self._heads(kind)):
+                for src, more in sources.items():
+                    res = run_experiment(
+                        TASKS / "distance_sweep.yaml",
+                        [*CLOSED_LOOP, *base, *errors, *more, f"model_errors.seed={seed}"],
+                        mode="qp", label=f"model errors: {kind.split(':')[0]}, head {seed}")
+                    errs[kind][src].append(_narrow_max(res.summary))
+                    if self._bar is not None:
+                        self._bar.update()
+
+        def stats(v: list[float]) -> dict[str, float]:
+            return {"median_px": float(np.nanmedian(v)), "p95_px": float(np.nanpercentile(v, 95)),
+                    "max_px": float(np.nanmax(v)), "heads": len(v)}
+
+        table = {k: {src: stats(v) for src, v in d.items()} for k, d in errs.items()}
+        self.summary["model_errors"] = {"stats": table, "per_head_max_px": errs}
+        first = next(iter(self.KINDS))
+        histogram_figure({src: np.asarray(v) for src, v in errs[first].items()},
                          self.out / "figures" / "model_errors.png",
-                         f"{heads} perturbed heads (±3 mm, ±1°): worst narrow error per sweep",
+                         f"{len(errs[first][next(iter(sources))])} perturbed heads ({first}): "
+                         "worst narrow error per sweep",
                          "max narrow-image error over the distance sweep [px]")
-        rows = [[k, s["heads"], s["median_px"], s["p95_px"], s["max_px"]]
-                for k, s in stats.items()]
+        rows = [[k, src, st["heads"], st["median_px"], st["p95_px"], st["max_px"]]
+                for k, d in table.items() for src, st in d.items()]
         self.sections.append(
-            "## Model errors\n\nThe simulated head differs from the controller's model: every "
-            "link offset by up to ±3 mm per axis, every joint zero and camera mounting by up to "
-            "±1°. The target is triangulated from the wide cameras *through the same wrong "
-            "model*, or — for contrast — given to the controller exactly.\n\n"
-            + md_table(["target from", "heads", "median [px]", "95th pct [px]", "max [px]"],
-                       rows) + "\n\n![errors](figures/model_errors.png)\n")
+            "## Model errors\n\nThe simulated head differs from the controller's model; the "
+            "target is triangulated from the wide cameras *through the same wrong model* (the "
+            "paper's set-up), or — for contrast — given to the controller exactly. Each head "
+            "runs the distance sweep (30–400 cm); the figure is its worst steady-state "
+            "narrow-image error.\n\n"
+            + md_table(["perturbation", "target from", "heads", "median [px]", "95th pct [px]",
+                        "max [px]"], rows) + "\n\n![errors](figures/model_errors.png)\n")
 
     # ------------------------------------------------------------------ all
 
     def run(self) -> dict[str, Any]:
         from tqdm import tqdm
 
-        total = 4 + 6 + 3 + 2 * (3 if self.quick else 100)
+        total = 4 + 6 + 3 + 2 * sum(self._heads(k) for k in self.KINDS)
         self._bar = tqdm(total=total, unit="run", desc="compare", disable=not self.progress)
         try:
             self.distance_sweep()
@@ -201,8 +226,9 @@ class Compare:
             self._bar.close()
             self._bar = None
         head = ("# qp_gaze — the paper's experiments\n\nMade by `qp-gaze compare"
-                + (" --quick" if self.quick else "") + "`: MuJoCo closed loop, rendered wide-"
-                "stereo perception unless stated, control 100 Hz, vision 60 Hz.\n")
+                + (" --quick" if self.quick else "") + "`: MuJoCo closed loop, "
+                + ("projected (one distance-sweep case rendered)" if self.quick else "rendered")
+                + " wide-stereo perception unless stated, control 100 Hz, vision 60 Hz.\n")
         write_atomic(self.out / "report.md", head + "\n" + "\n".join(self.sections))
         write_atomic(self.out / "summary.json", json.dumps(self.summary, indent=1,
                                                            default=float) + "\n")

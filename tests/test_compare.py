@@ -1,0 +1,39 @@
+"""``qp-gaze compare --quick``: the report, its figures and its numbers."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+
+from qp_gaze.cli import main
+
+
+def test_quick_compare_writes_a_report_whose_figures_exist_and_numbers_parse(tmp_path):
+    out = tmp_path / "cmp"
+    assert main(["compare", "--quick", "--out", str(out), "--quiet"]) == 0
+    report = (out / "report.md").read_text()
+    for section in ("Distance sweep", "Nodding", "Joint limits", "Model errors"):
+        assert f"## {section}" in report
+    figures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", report)
+    assert len(figures) >= 6
+    for f in figures:
+        png = out / f
+        assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["quick"] is True
+    # the paper's table is there, side by side with ours
+    assert "| 30 | 246, 317 |" in report
+    # every run's numbers parse and say what the experiments claim
+    nod = summary["nodding"]
+    dist = nod["qp, disturbance"]["pixel_error"]["left_narrow"]["max_px"]
+    sec = nod["qp, strict secondary"]["pixel_error"]["left_narrow"]["max_px"]
+    assert np.isfinite(dist) and np.isfinite(sec) and dist > 10 * sec
+    jl = summary["joint_limits"]
+    assert jl["qp, hard limits"]["limit_violations"] == 0
+    assert jl["pinv, no limit handling"]["limit_violations"] > 0
+    for case in summary["distance_sweep"].values():
+        assert len(case["segments"]) == 5
+    stats = summary["model_errors"]["stats"]
+    assert all(np.isfinite(s["median_px"]) for d in stats.values() for s in d.values())
