@@ -28,6 +28,12 @@ PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Vec3 = tuple[Finite, Finite, Finite]
+# Bounds that catch absurd values (a typo of 1e9), far outside anything useful.
+Weight = Annotated[float, Field(ge=0, le=1e6, allow_inf_nan=False)]
+PosWeight = Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)]
+Gain = Annotated[float, Field(ge=0, le=1000, allow_inf_nan=False)]  # [1/s]
+Unit = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
+Hue = Annotated[float, Field(ge=0, le=360, allow_inf_nan=False)]  # [deg]
 
 
 class _Strict(BaseModel):
@@ -133,15 +139,15 @@ class LimitsConfig(_Strict):
 class QpSettings(_Strict):
     solver: Literal["osqp", "daqp", "proxsuite"]
     priority: Literal["soft", "strict"]
-    damping: NonNegFloat
-    eps_abs: PosFloat
-    eps_rel: NonNegFloat
-    max_iter: Annotated[int, Field(ge=1)]
+    damping: Annotated[float, Field(ge=0, le=1e3, allow_inf_nan=False)]
+    eps_abs: Annotated[float, Field(gt=0, le=1e-2, allow_inf_nan=False)]
+    eps_rel: Annotated[float, Field(ge=0, le=1e-2, allow_inf_nan=False)]
+    max_iter: Annotated[int, Field(ge=1, le=1_000_000)]
     polishing: bool
 
 
 class PinvSettings(_Strict):
-    damping: NonNegFloat
+    damping: Annotated[float, Field(ge=0, le=1e3, allow_inf_nan=False)]
     singular_threshold: NonNegFloat
     scale_to_velocity_limits: bool
 
@@ -149,7 +155,7 @@ class PinvSettings(_Strict):
 class ControllerConfig(_Strict):
     mode: Literal["qp", "pinv", "placo"]
     rate_hz: Annotated[float, Field(gt=0, le=10000)]
-    joint_weights: dict[str, PosFloat]
+    joint_weights: dict[str, PosWeight]
     qp: QpSettings
     pinv: PinvSettings
 
@@ -158,35 +164,35 @@ class ControllerConfig(_Strict):
 
 
 class GazeConfig(_Strict):
-    weight: PosFloat
-    kp: NonNegFloat
+    weight: PosWeight
+    kp: Gain
 
 
 class NoddingConfig(_Strict):
     mode: Literal["off", "secondary", "disturbance"]
     joint: str
-    amplitude_rad: NonNegFloat
-    frequency_hz: NonNegFloat
-    kn: NonNegFloat
-    weight: NonNegFloat
+    amplitude_rad: Annotated[float, Field(ge=0, le=3.2, allow_inf_nan=False)]
+    frequency_hz: Annotated[float, Field(ge=0, le=20, allow_inf_nan=False)]
+    kn: Gain
+    weight: Weight
 
 
 class JointLimitsConfig(_Strict):
     enabled: bool
-    weight: NonNegFloat
-    ka: NonNegFloat
+    weight: Weight
+    ka: Gain
     threshold: Annotated[float, Field(gt=0, lt=1)]
 
 
 class PostureConfig(_Strict):
-    weight: NonNegFloat
-    gain: NonNegFloat
+    weight: Weight
+    gain: Gain
 
 
 class TeleopConfig(_Strict):
-    weight: NonNegFloat
+    weight: Weight
     joints: list[str]
-    velocity_rad_s: list[Finite]
+    velocity_rad_s: list[Annotated[float, Field(ge=-20, le=20, allow_inf_nan=False)]]
 
     @model_validator(mode="after")
     def _same_length(self) -> TeleopConfig:
@@ -255,9 +261,9 @@ class PerceptionConfig(_Strict):
 
     mode: Literal["truth", "projected", "rendered"]
     rate_hz: Annotated[float, Field(gt=0, le=1000)]
-    pixel_noise_px: NonNegFloat
-    hsv_low: tuple[NonNegFloat, NonNegFloat, NonNegFloat]  # H [deg 0–360), S, V [0–1]
-    hsv_high: tuple[NonNegFloat, NonNegFloat, NonNegFloat]
+    pixel_noise_px: Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)]
+    hsv_low: tuple[Hue, Unit, Unit]  # H [deg 0–360], S, V [0–1]
+    hsv_high: tuple[Hue, Unit, Unit]
     min_blob_px: Annotated[int, Field(ge=1)]
     filter: FilterConfig
     hold_s: NonNegFloat  # after losing the target: hold the last estimate this long,
@@ -269,9 +275,9 @@ class ModelErrorsConfig(_Strict):
     every link offset by up to ± link_offset_mm per axis, every joint zero by up to
     ± joint_offset_deg, every camera mounting by up to ± camera_mount_deg per axis."""
 
-    link_offset_mm: NonNegFloat
-    joint_offset_deg: NonNegFloat
-    camera_mount_deg: NonNegFloat
+    link_offset_mm: Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)]
+    joint_offset_deg: Annotated[float, Field(ge=0, le=45, allow_inf_nan=False)]
+    camera_mount_deg: Annotated[float, Field(ge=0, le=45, allow_inf_nan=False)]
     seed: Annotated[int, Field(ge=0)]
 
 
@@ -300,6 +306,10 @@ class Config(_Strict):
     sim: SimConfig
     run: RunConfig
     source: Path | None = Field(default=None, exclude=True)
+    # Where the robot section was written: its file, and whether inline in a task file (then
+    # its keys are reported as robot.<key>).
+    robot_source: str | None = Field(default=None, exclude=True)
+    robot_inline: bool = Field(default=False, exclude=True)
 
     @model_validator(mode="after")
     def _rates(self) -> Config:
@@ -307,6 +317,11 @@ class Config(_Strict):
             raise ValueError(
                 f"sim.physics_hz ({self.sim.physics_hz}) must be at least "
                 f"controller.rate_hz ({self.controller.rate_hz})"
+            )
+        if self.perception.rate_hz > self.controller.rate_hz:
+            raise ValueError(
+                f"perception.rate_hz ({self.perception.rate_hz}) must not exceed "
+                f"controller.rate_hz ({self.controller.rate_hz}): frames are taken at ticks"
             )
         if self.run.settle_s >= self.run.duration_s:
             raise ValueError(
@@ -319,6 +334,20 @@ class Config(_Strict):
 # --------------------------------------------------------------------------- loading
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """SafeLoader that refuses a key given twice in one mapping (PyYAML keeps the last)."""
+
+    def construct_mapping(self, node, deep=False):  # type: ignore[override]
+        seen: set[Any] = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"key {key!r} is given twice in one mapping", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
 def _read_yaml(path: Path, origin: str) -> dict[str, Any]:
     if not path.exists():
         raise ConfigError(str(path), origin, "file does not exist")
@@ -329,7 +358,7 @@ def _read_yaml(path: Path, origin: str) -> dict[str, Any]:
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(str(path), origin, f"cannot be read: {exc}") from exc
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
@@ -501,12 +530,20 @@ def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -
     except ValidationError as exc:
         raise _format_validation(exc, origins, overridden) from None
     cfg.source = path.resolve()
-    _check_files(cfg, origins.get("robot", origins[""]))
+    cfg.robot_source = origins.get("robot", origins[""])
+    cfg.robot_inline = origins.get("robot_inline") == cfg.robot_source
+    _check_files(cfg)
     return cfg
 
 
-def _check_files(cfg: Config, robot_file: str) -> None:
+def robot_key(cfg: Config, key: str) -> str:
+    """The key path of ``key`` (relative to the robot section) as the user wrote it."""
+    return f"robot.{key}" if cfg.robot_inline else key
+
+
+def _check_files(cfg: Config) -> None:
     for key in ("urdf", "mjcf"):
         p = getattr(cfg.robot, key)
         if p is not None and not Path(p).is_file():
-            raise ConfigError(robot_file, key, f"file {str(p)!r} does not exist")
+            raise ConfigError(str(cfg.robot_source), robot_key(cfg, key),
+                              f"file {str(p)!r} does not exist")

@@ -14,9 +14,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from qp_gaze.config import Config
+from qp_gaze.config import Config, robot_key
 from qp_gaze.controllers import Controller, make_controller
-from qp_gaze.errors import ConfigError
+from qp_gaze.errors import ConfigError, ModelError
 from qp_gaze.model import HeadModel
 from qp_gaze.perception import Perception
 from qp_gaze.scenarios import Scenario
@@ -56,7 +56,14 @@ def initial_configuration(cfg: Config, model: HeadModel) -> np.ndarray:
 
 
 def build_model(cfg: Config) -> HeadModel:
-    return HeadModel.from_config(cfg.robot, cfg.limits, source=str(cfg.source))
+    """The controller's model; errors name the file and key they come from (the robot file
+    for the robot section, the task file for ``limits``)."""
+    try:
+        return HeadModel.from_config(cfg.robot, cfg.limits, source=str(cfg.robot_source))
+    except ModelError as exc:
+        if exc.key.startswith("limits."):
+            raise ModelError(str(cfg.source), exc.key, exc.message) from None
+        raise ModelError(str(cfg.robot_source), robot_key(cfg, exc.key), exc.message) from None
 
 
 def build(cfg: Config, mode: str | None = None, sim: str | None = None) -> System:

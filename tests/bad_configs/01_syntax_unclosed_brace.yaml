@@ -1,0 +1,4 @@
+# expect: - | is not valid YAML (line
+base: ../../tasks/default.yaml
+tasks:
+  gaze: {kp: 3

@@ -1,0 +1,3 @@
+# expect: extras | unknown key; allowed here: controller
+base: ../../tasks/default.yaml
+extras: {a: 1}

@@ -1,0 +1,4 @@
+# expect: tasks.gaze.kp | valid number
+base: ../../tasks/default.yaml
+tasks:
+  gaze: {kp: fast}

@@ -1,0 +1,4 @@
+# expect: tasks.gaze.kp | finite number
+base: ../../tasks/default.yaml
+tasks:
+  gaze: {kp: .nan}

@@ -1,0 +1,3 @@
+# expect: controller.rate_hz | greater than 0
+base: ../../tasks/default.yaml
+controller: {rate_hz: 0}

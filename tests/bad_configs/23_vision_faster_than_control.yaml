@@ -1,0 +1,3 @@
+# expect: - | perception.rate_hz (500.0) must not exceed controller.rate_hz
+base: ../../tasks/default.yaml
+perception: {rate_hz: 500}

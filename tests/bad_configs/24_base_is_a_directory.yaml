@@ -1,0 +1,2 @@
+# expect: - | is a directory
+base: ../bad_configs

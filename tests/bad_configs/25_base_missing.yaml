@@ -1,0 +1,2 @@
+# expect: - | file does not exist
+base: no_such_base.yaml

@@ -1,0 +1,3 @@
+# expect: controller.mode | 'qp', 'pinv' or 'placo'
+base: ../../tasks/default.yaml
+controller: {mode: lqr}

@@ -1,0 +1,3 @@
+# expect: run.seed | greater than or equal to 0
+base: ../../tasks/default.yaml
+run: {seed: -1}

@@ -1,0 +1,2 @@
+# expect: base | must be a file name
+base: [default.yaml]

@@ -1,0 +1,4 @@
+# expect: tasks.gaze | valid dictionary
+base: ../../tasks/default.yaml
+tasks:
+  gaze: 3
