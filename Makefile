@@ -12,11 +12,13 @@ $(VENV)/.installed: pyproject.toml requirements.lock
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements.lock
 	$(PY) -m pip install --quiet --no-deps -e .
-	$(PY) -c "import pinocchio, placo, osqp, daqp, proxsuite, mujoco, viser; print('qp_gaze: dependencies import cleanly')"
+	$(PY) -c "import pinocchio, placo, osqp, daqp, proxsuite, mujoco, viser, PIL, playwright; print('qp_gaze: dependencies import cleanly')"
 	@touch $@
 
+# The browser demo on http://127.0.0.1:8080 (Ctrl-C stops). Options: make demo ARGS="--port 8081
+# --tasks tasks/nodding.yaml" (--host other than 127.0.0.1 exposes it to the network).
 demo: $(VENV)/.installed
-	$(VENV)/bin/qp-gaze run tasks/default.yaml --out out/default
+	$(PY) web/app.py $(ARGS)
 
 test: $(VENV)/.installed
 	$(VENV)/bin/ruff check qp_gaze tests robots web

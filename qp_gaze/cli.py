@@ -4,6 +4,7 @@
                            [--set key.path=value …] [--out DIR]
     qp-gaze compare [--out DIR] [--quick]
     qp-gaze bench [--ticks N] [--json FILE]
+    qp-gaze demo [--host H] [--port P] [--tasks FILE]
 
 Exit codes: 0 done, 2 bad input (the message names file, key path and what is allowed).
 """
@@ -36,6 +37,8 @@ def _parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--quiet", action="store_true", help="no progress bar")
     sub.add_parser("bench", help="time the control tick of every mode against placo",
                    add_help=False)
+    sub.add_parser("demo", help="the browser demo (viser) on http://127.0.0.1:8080",
+                   add_help=False)
     return p
 
 
@@ -62,8 +65,24 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _demo(argv: list[str]) -> int:
+    """Run web/app.py (the browser demo lives beside the package, in the repository)."""
+    import importlib
+
+    root = Path(__file__).resolve().parents[1]
+    if not (root / "web" / "app.py").is_file():
+        print(f"qp-gaze: error: the browser demo needs the repository's web/ (not in {root})",
+              file=sys.stderr)
+        return 2
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+    return int(importlib.import_module("web.app").main(argv))
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["demo"]:
+        return _demo(argv[1:])
     if argv[:1] == ["bench"]:
         from qp_gaze.bench import main as bench_main
 

@@ -1,0 +1,1 @@
+"""The browser demo (viser): ``python web/app.py``; see web/README.md."""
