@@ -230,11 +230,16 @@ class ScenarioConfig(_Strict):
     points_m: list[Vec3]
     times_s: list[NonNegFloat]
     dwell_s: PosFloat
+    occlusion_s: list[NonNegFloat]  # [] or [start, end]: an occluder hides the target (MuJoCo)
 
     @model_validator(mode="after")
     def _points(self) -> ScenarioConfig:
         if self.kind in ("waypoints", "steps") and not self.points_m:
             raise ValueError(f"kind {self.kind!r} needs at least one entry in points_m")
+        if self.occlusion_s and (len(self.occlusion_s) != 2
+                                 or self.occlusion_s[1] <= self.occlusion_s[0]):
+            raise ValueError(f"occlusion_s must be [] or [start, end] with end > start, got "
+                             f"{self.occlusion_s}")
         if self.kind == "waypoints":
             if len(self.times_s) != len(self.points_m):
                 raise ValueError("waypoints need one time in times_s per point in points_m")

@@ -71,6 +71,7 @@ class Loop:
         s, m, n, t = self.s, self.s.model, self.s.model.n_joints, self.t
         r, rdot = s.scenario.target(t)
         s.sim.set_target(r)
+        self._place_occluder(r, t)
         p = s.perception
         if p.mode == "truth" or t >= self._next_vision - 1e-9:
             p.observe(t, self.q, s.sim, r, rdot)
@@ -98,6 +99,20 @@ class Loop:
         self.q[:n] = s.sim.step(head_qdot, self.dt)
         self.q[n:] = np.clip(self.q[n:] + qdot[n:] * self.dt, m.lower[n:], m.upper[n:])
         self.k += 1
+
+    def _place_occluder(self, r: np.ndarray, t: float) -> None:
+        """During the scenario's occlusion window, stand the occluder halfway between the wide
+        cameras and the target; park it otherwise."""
+        sim, sc = self.s.sim, self.s.scenario
+        if not sc.occlusion_s or not getattr(sim, "has_occluder", False):
+            return
+        if sc.occluded(t):
+            eyes = [sim.camera_pose(c)[1] for c in self.s.perception.cameras] or [
+                sim.camera_pose(c)[1] for c in self.cameras]
+            mid = np.mean(eyes, axis=0)
+            sim.set_occluder(mid + 0.5 * (r - mid))
+        else:
+            sim.set_occluder(None)
 
     def _return_to_rest(self) -> ControlResult:
         """Target lost: every head joint back to rest at the posture gain, inside the bounds."""

@@ -67,8 +67,37 @@ def summarise(log: RunLog, model: HeadModel, settle_s: float, extra: dict[str, A
         out["first_failure"] = failures[0]
     us = a["tick_s"] * 1e6
     out["tick_us"] = {"median": _f(np.median(us)), "p99": _f(np.percentile(us, 99))}
+    reacq = reacquisitions(log, model)
+    if reacq:
+        out["reacquisition"] = reacq
     if len(set(log.segment)) > 1:
         out["segments"] = _segments(log, model, ss, a)
+    return out
+
+
+CENTRED_PX = 2.0  # "re-acquired": both narrow images within this of their centre
+
+
+def reacquisitions(log: RunLog, model: HeadModel) -> list[dict[str, Any]]:
+    """Each time perception sees the target again after losing it: when, after how long
+    unseen, and how long until every narrow camera has it within CENTRED_PX of its centre."""
+    t = np.asarray(log.t)
+    uv = np.asarray(log.uv)
+    narrow = [i for i, c in enumerate(log.cameras) if c in {e.narrow for e in model.eyes}]
+    centre = np.array([[model.cameras[log.cameras[i]].cx, model.cameras[log.cameras[i]].cy]
+                       for i in narrow])
+    err = np.hypot(*(uv[:, narrow, :] - centre).transpose(2, 0, 1))  # (ticks, n_narrow)
+    ok = np.all(err < CENTRED_PX, axis=1)  # NaN (not in the image) counts as not centred
+    out = []
+    lost_since = None
+    for k, status in enumerate(log.perception):
+        if status in ("held", "predicted", "lost") and lost_since is None:
+            lost_since = t[k]
+        elif status == "seen" and lost_since is not None:
+            later = np.flatnonzero(ok[k:])
+            out.append({"t_seen_s": _f(t[k]), "unseen_for_s": _f(t[k] - lost_since),
+                        "centred_after_s": _f(t[k + later[0]] - t[k]) if later.size else None})
+            lost_since = None
     return out
 
 

@@ -13,7 +13,7 @@ class Scenario:
     """``static`` | ``sinusoid`` | ``waypoints`` | ``steps`` (see :class:`ScenarioConfig`)."""
 
     def __init__(self, kind: str, position_m, amplitude_m, frequency_hz: float,
-                 points_m, times_s, dwell_s: float) -> None:
+                 points_m, times_s, dwell_s: float, occlusion_s=()) -> None:
         self.kind = kind
         self.position_m = np.asarray(position_m, float)
         self.amplitude_m = np.asarray(amplitude_m, float)
@@ -21,6 +21,11 @@ class Scenario:
         self.points_m = np.asarray(points_m, float).reshape(-1, 3)
         self.times_s = np.asarray(times_s, float)
         self.dwell_s = float(dwell_s)
+        self.occlusion_s = tuple(float(x) for x in occlusion_s)
+
+    def occluded(self, t: float) -> bool:
+        """Whether the occluder hides the target at time t."""
+        return bool(self.occlusion_s) and self.occlusion_s[0] <= t < self.occlusion_s[1]
 
     @classmethod
     def from_config(cls, cfg: ScenarioConfig) -> Scenario:

@@ -99,6 +99,9 @@ def build(cfg: Config, mode: str | None = None, sim: str | None = None) -> Syste
             raise ConfigError(str(cfg.source), "model_errors", "model errors perturb the "
                               "simulated head and need sim.kind: mujoco (or --sim mujoco)")
         simulation = KinematicSim(model.joint_names, model.lower[:n], model.upper[:n])
+    if cfg.scenario.occlusion_s and kind != "mujoco":
+        raise ConfigError(str(cfg.source), "scenario.occlusion_s", "the occluder lives in the "
+                          "MuJoCo scene: use sim.kind: mujoco, or occlusion_s: []")
     if cfg.perception.mode == "rendered" and kind != "mujoco":
         raise ConfigError(str(cfg.source), "perception.mode", "rendered perception needs "
                           "images: use sim.kind: mujoco (--sim mujoco), or perception.mode "

@@ -58,6 +58,7 @@ scenario:                # target motion, world frame [m]
   points_m: []
   times_s: []
   dwell_s: 1.0
+  occlusion_s: []        # [start, end]: an occluder stands between the eyes and the target
 
 perception:             # how the controller learns r, ṙ
   mode: truth            # truth | projected | rendered

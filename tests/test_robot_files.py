@@ -94,8 +94,8 @@ def test_generated_files_are_up_to_date(generator):
 
 def test_head_xml_loads_standalone(models):
     m = mujoco.MjModel.from_xml_path(str(ROBOTS_DIR / models.name / "head.xml"))
-    assert m.nq == models.mj.nq  # the scene adds no degrees of freedom (target is mocap)
-    assert m.nmocap == 0 and models.mj.nmocap == 1
+    assert m.nq == models.mj.nq  # the scene adds no degrees of freedom (target, occluder: mocap)
+    assert m.nmocap == 0 and models.mj.nmocap == 2
 
 
 def test_joint_names_and_order(models):
@@ -131,7 +131,7 @@ def test_all_link_frames_agree(models):
         models.set(q)
         for i in range(1, models.mj.nbody):
             name = models.mj.body(i).name
-            if name == "target":
+            if name in ("target", "occluder"):
                 continue
             oMf = models.pin_frame(name)
             R = models.mdata.xmat[i].reshape(3, 3)

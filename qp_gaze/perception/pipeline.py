@@ -249,11 +249,14 @@ class Perception:
     ) -> tuple[np.ndarray, tuple[int, ...]]:
         uv = _NAN2.copy()
         has_cameras = callable(getattr(sim, "camera_pose", None))
+        visible = getattr(sim, "target_visible", None)
         for i, (name, cam) in enumerate(zip(self.cameras, self.intrinsics, strict=True)):
             R, p = sim.camera_pose(name) if has_cameras else model_poses[i]
             x = project(cam, R, p, target, inside_only=True)
             if not np.all(np.isfinite(x)):
                 continue
+            if visible is not None and not visible(name):
+                continue  # occluded: the line of sight is blocked
             if self.pixel_noise_px > 0:
                 x = x + self.rng.normal(0.0, self.pixel_noise_px, 2)
             if 0.0 <= x[0] < cam.width and 0.0 <= x[1] < cam.height:

@@ -34,6 +34,10 @@ FLIP = np.diag([1.0, -1.0, -1.0])  # MuJoCo camera frame (-z forward, +y up) <->
 STEP_TOL_S = 1e-9  # dt must be a whole number of physics steps within this
 
 
+def _geom_names(m: mujoco.MjModel) -> set[str]:
+    return {m.geom(i).name for i in range(m.ngeom)}
+
+
 class MujocoSim:
     """Args:
     mjcf_path: the scene (robot + mocap ``target``), e.g. robots/foveated_head/scene.xml.
@@ -122,6 +126,17 @@ class MujocoSim:
             self._mocap = -1
         if self._mocap < 0:
             raise ValueError(f"{mjcf_path} has no mocap body 'target'")
+        self._target_geom = int(m.geom("target").id) if "target" in _geom_names(m) else -1
+        try:
+            self._occluder = int(m.body_mocapid[m.body("occluder").id])
+        except KeyError:
+            self._occluder = -1  # a scene without an occluder: occlusion is not offered
+        self._occluder_park = (self.data.mocap_pos[self._occluder].copy()
+                               if self._occluder >= 0 else None)
+        # Rays for visibility ignore the robot's own geoms (group 1): the camera sits inside
+        # its eyeball.
+        self._ray_groups = np.array([1, 0, 1, 1, 1, 1], dtype=np.uint8)
+        self._ray_geom = np.array([-1], dtype=np.int32)
 
         self.setpoint = np.zeros(n)
         self.nonfinite_commands = 0
@@ -172,6 +187,30 @@ class MujocoSim:
         """Move the mocap body ``target`` to r [m] (world)."""
         self.data.mocap_pos[self._mocap] = np.asarray(r, float)
         self._stale = True
+
+    @property
+    def has_occluder(self) -> bool:
+        return self._occluder >= 0
+
+    def set_occluder(self, p: np.ndarray | None) -> None:
+        """Put the mocap body ``occluder`` at p [m] (world), or park it out of sight (None)."""
+        if self._occluder < 0:
+            raise ValueError("this scene has no mocap body 'occluder'")
+        self.data.mocap_pos[self._occluder] = (self._occluder_park if p is None
+                                               else np.asarray(p, float))
+        self._stale = True
+
+    def target_visible(self, camera: str) -> bool:
+        """Whether the line of sight from ``camera`` to the target centre is free (MuJoCo ray
+        cast against the scene, the robot's own geoms excepted)."""
+        self._sync()
+        cam = self.model.camera(camera).id
+        p = self.data.cam_xpos[cam]
+        v = self.data.mocap_pos[self._mocap] - p
+        self._ray_geom[0] = -1
+        dist = mujoco.mj_ray(self.model, self.data, p, v, self._ray_groups, 1, -1,
+                             self._ray_geom)
+        return dist < 0 or int(self._ray_geom[0]) == self._target_geom
 
     # ------------------------------------------------------------------ stepping
 

@@ -18,5 +18,10 @@
     <body name="target" mocap="true" pos="1.05 0.0 1.15">
       <geom name="target" type="sphere" size="0.03" rgba="1 0 0 1" contype="0" conaffinity="0"/>
     </body>
+    <!-- An occluder the scenarios can put between the eyes and the target; parked
+         out of sight under the floor. -->
+    <body name="occluder" mocap="true" pos="0 0 -10">
+      <geom name="occluder" type="box" size="0.01 0.2 0.2" rgba="0.55 0.55 0.6 1" contype="0" conaffinity="0"/>
+    </body>
   </worldbody>
 </mujoco>
