@@ -33,7 +33,7 @@ def _first(log, status, after):
 
 
 def test_occluded_target_is_held_then_predicted_then_lost(run):
-    cfg, s, log, _ = run
+    cfg, _, log, _ = run
     p = cfg.perception
     start, end = cfg.scenario.occlusion_s
     frame = 1.0 / p.rate_hz
