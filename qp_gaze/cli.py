@@ -4,6 +4,7 @@
                            [--set key.path=value …] [--out DIR]
     qp-gaze compare [--out DIR] [--quick]
     qp-gaze bench [--ticks N] [--json FILE]
+    qp-gaze soak [--hours H] [--modes …] [--json FILE]
     qp-gaze demo [--host H] [--port P] [--tasks FILE]
 
 Exit codes: 0 done, 2 bad input (the message names file, key path and what is allowed).
@@ -36,6 +37,8 @@ def _parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--quick", action="store_true", help="short versions (for tests)")
     cmp_.add_argument("--quiet", action="store_true", help="no progress bar")
     sub.add_parser("bench", help="time the control tick of every mode against placo",
+                   add_help=False)
+    sub.add_parser("soak", help="hours of random hostile targets per controller",
                    add_help=False)
     sub.add_parser("demo", help="the browser demo (viser) on http://127.0.0.1:8080",
                    add_help=False)
@@ -83,6 +86,10 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["demo"]:
         return _demo(argv[1:])
+    if argv[:1] == ["soak"]:
+        from qp_gaze.soak import main as soak_main
+
+        return soak_main(argv[1:])
     if argv[:1] == ["bench"]:
         from qp_gaze.bench import main as bench_main
 

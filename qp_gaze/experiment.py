@@ -33,8 +33,9 @@ def run_experiment(tasks: str | Path, overrides: list[str] | tuple[str, ...] = (
     """
     cfg = load_config(tasks, list(overrides))
     system = build(cfg, mode=mode, sim=sim)
+    loop = Loop(system)
     try:
-        log = Loop(system).run(progress=progress, label=label)
+        log = loop.run(progress=progress, label=label)
     finally:
         close = getattr(system.sim, "close", None)
         if close is not None:
@@ -43,6 +44,9 @@ def run_experiment(tasks: str | Path, overrides: list[str] | tuple[str, ...] = (
         "tasks": str(tasks), "mode": system.controller.name, "sim": sim or cfg.sim.kind,
         "perception": cfg.perception.mode, "overrides": list(overrides),
         "nodding": system.tasks.nodding.mode,
+        # after the safety layer (the log's limit_violations count what the controller asked)
+        "sent_beyond_limits": loop.stats.sent_beyond_limits,
+        "nonfinite_commands": loop.stats.nonfinite_commands,
     })
     if out is not None:
         write_outputs(out, log, summary)

@@ -3,8 +3,10 @@
 Per tick k (t = k·dt): the scenario moves the true target; at the vision rate perception takes
 a frame (``truth`` mode: every tick) and gives the controller its estimate r̂, ṙ̂; the controller
 turns q = [q_head, l] into q̇ — or, once perception has lost the target for longer than it may
-hold and predict, the head returns to its rest pose; nodding as a *disturbance* then overrides
-the nodding joint's velocity behind the controller's back; the sim integrates the head joints,
+hold and predict, the head returns to its rest pose; a safety layer clips every command into
+the velocity and position limits (whatever the controller asked — the log counts what it asked
+past them); nodding as a *disturbance* then overrides the nodding joint's velocity behind the
+controller's back; the sim integrates the head joints,
 the loop the virtual lengths (they are the controller's own state). Each row of the log holds
 the state at t and the command sent at t.
 """
@@ -47,11 +49,31 @@ class RunLog:
                  "segment_t0", "segment")}
 
 
-class Loop:
-    """Runs a :class:`System` tick by tick. ``q`` always holds [q_head, l_virtual]."""
+@dataclass
+class LoopStats:
+    """Counters kept every tick, with or without the full log (for long soaks)."""
 
-    def __init__(self, system: System) -> None:
+    ticks: int = 0
+    limit_violations: int = 0  # joint entries the controller asked past a limit (> VIOLATION_TOL)
+    sent_beyond_limits: int = 0  # entries sent past a limit after the safety clamp (must be 0)
+    nonfinite_commands: int = 0  # ticks whose controller output had NaN/inf (replaced by 0)
+    nonfinite_estimates: int = 0  # ticks whose target estimate had NaN/inf (last one held)
+    fallbacks: int = 0  # ticks the controller sent its safe fallback
+    lost_ticks: int = 0  # ticks spent returning to rest (target lost)
+    max_overshoot: float = 0.0  # largest measured q beyond a limit [rad or m]
+
+
+class Loop:
+    """Runs a :class:`System` tick by tick. ``q`` always holds [q_head, l_virtual].
+
+    ``keep_log=False`` keeps only :attr:`stats` (constant memory, for soaks).
+    """
+
+    def __init__(self, system: System, keep_log: bool = True) -> None:
         self.s = system
+        self.keep_log = keep_log
+        self.stats = LoopStats()
+        self._last_target = (np.zeros(3), np.zeros(3))
         self.dt = 1.0 / system.cfg.controller.rate_hz
         self.q = system.q0.copy()
         self.k = 0
@@ -78,18 +100,39 @@ class Loop:
             while self._next_vision <= t + 1e-9:
                 self._next_vision += self._vision_dt
         est = self.estimate = p.estimate(t)
+        r_hat, rdot_hat = est.r, est.rdot
+        if np.all(np.isfinite(r_hat)) and np.all(np.isfinite(rdot_hat)):
+            self._last_target = (r_hat, rdot_hat)
+        else:  # never hand NaN to a controller: hold the last finite estimate
+            self.stats.nonfinite_estimates += 1
+            r_hat, rdot_hat = self._last_target[0], np.zeros(3)
         if est.status == "lost":
             res = self._return_to_rest()
+            self.stats.lost_ticks += 1
         else:
-            res = s.controller.step(self.q, est.r, est.rdot, t)
-        qdot = res.qdot if np.all(np.isfinite(res.qdot)) else np.zeros(m.nq)
-        cmd = self.q + qdot * self.dt
-        violations = int(np.sum((cmd < m.lower - VIOLATION_TOL) | (cmd > m.upper + VIOLATION_TOL)))
-        uv = self._ground_truth_pixels(r)
-        tip_err = max(float(np.linalg.norm(m.tip_position(e) - r)) for e in range(len(m.eyes)))
-        self._record(t, r, qdot, uv, tip_err, res.status, res.solve_time_s, violations)
-        self.log.r_est.append(est.r.copy())
-        self.log.perception.append(est.status)
+            res = s.controller.step(self.q, r_hat, rdot_hat, t)
+        qdot = res.qdot
+        if not np.all(np.isfinite(qdot)):
+            self.stats.nonfinite_commands += 1
+            qdot = np.zeros(m.nq)
+        self.stats.fallbacks += res.status.startswith("fallback")
+        violations = self._beyond_limits(qdot)
+        self.stats.limit_violations += violations
+        # Safety layer, whatever the controller: never send a joint past its position or
+        # velocity limit (the paper's pinv has no limits; here it stops at them).
+        lb, ub = s.controller.velocity_bounds(self.q)
+        qdot = np.clip(qdot, lb, ub)
+        self.stats.sent_beyond_limits += self._beyond_limits(qdot)
+        self.stats.max_overshoot = max(self.stats.max_overshoot, float(np.max(np.maximum(
+            m.lower[:n] - self.q[:n], self.q[:n] - m.upper[:n]))))
+        self.stats.ticks += 1
+        if self.keep_log:
+            uv = self._ground_truth_pixels(r)
+            tip_err = max(float(np.linalg.norm(m.tip_position(e) - r))
+                          for e in range(len(m.eyes)))
+            self._record(t, r, qdot, uv, tip_err, res.status, res.solve_time_s, violations)
+            self.log.r_est.append(np.array(r_hat, float))
+            self.log.perception.append(est.status)
 
         head_qdot = qdot[:n].copy()
         nod = s.tasks.nodding
@@ -99,6 +142,11 @@ class Loop:
         self.q[:n] = s.sim.step(head_qdot, self.dt)
         self.q[n:] = np.clip(self.q[n:] + qdot[n:] * self.dt, m.lower[n:], m.upper[n:])
         self.k += 1
+
+    def _beyond_limits(self, qdot: np.ndarray) -> int:
+        m = self.s.model
+        cmd = self.q + qdot * self.dt
+        return int(np.sum((cmd < m.lower - VIOLATION_TOL) | (cmd > m.upper + VIOLATION_TOL)))
 
     def _place_occluder(self, r: np.ndarray, t: float) -> None:
         """During the scenario's occlusion window, stand the occluder halfway between the wide

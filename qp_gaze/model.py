@@ -25,6 +25,7 @@ from qp_gaze.config import LimitsConfig, RobotConfig
 from qp_gaze.errors import ModelError
 
 _MOVABLE = ("revolute", "prismatic", "continuous")
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 @dataclass(frozen=True)
@@ -188,6 +189,12 @@ class HeadModel:
                     raise ModelError(src, "eyes", f"camera frame {cam!r} not in the URDF")
         self._tip_fid = [m.getFrameId(e.tip_frame) for e in self.eyes]
         self._cam_fid = {c: m.getFrameId(c) for c in self.cameras if c in frame_names}
+        # Per-tick buffers of the fast accessors (filled in place, see tips_and_jacobian).
+        self._oMf = self.pin_data.oMf
+        self._tips_buf = np.empty(3 * len(self.eyes))
+        # Fortran order, as pinocchio's Jacobians (and so the stacked ones) come: the BLAS
+        # products JᵀJ, Jᵀb then take the same code path and give the same bits.
+        self._jac_buf = np.empty((3 * len(self.eyes), self.nq), order="F")
         self.q = self.rest.copy()
         self.update(self.q)
 
@@ -232,23 +239,38 @@ class HeadModel:
         pin.computeJointJacobians(self.pin_model, self.pin_data, self._q_pin)
         pin.updateFramePlacements(self.pin_model, self.pin_data)
 
+    def tips_and_jacobian(self) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`tips` and :meth:`tips_jacobian` at the last :meth:`update`, written into two
+        buffers the model owns (the controllers' per-tick path: no allocation, no stacking).
+
+        The arrays are overwritten by the next call; copy them to keep them.
+        """
+        x, J = self._tips_buf, self._jac_buf
+        oMf, pm, pd, iv = self._oMf, self.pin_model, self.pin_data, self._iv
+        for k, fid in enumerate(self._tip_fid):
+            x[3 * k:3 * k + 3] = oMf[fid].translation
+            J[3 * k:3 * k + 3] = pin.getFrameJacobian(pm, pd, fid, _LWA)[:3, iv]
+        return x, J
+
     def tip_position(self, eye: int) -> np.ndarray:
         """World position [m] of eye ``eye``'s virtual tip, x_vm."""
         return self.pin_data.oMf[self._tip_fid[eye]].translation.copy()
 
     def tip_jacobian(self, eye: int) -> np.ndarray:
         """∂x_vm/∂q (3 × nq), world-aligned."""
-        J = pin.getFrameJacobian(self.pin_model, self.pin_data, self._tip_fid[eye],
-                                 pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        J = pin.getFrameJacobian(self.pin_model, self.pin_data, self._tip_fid[eye], _LWA)
         return J[:3, self._iv]
 
     def tips(self) -> np.ndarray:
         """All tip positions stacked, shape (3·n_eyes,)."""
-        return np.concatenate([self.tip_position(i) for i in range(len(self.eyes))])
+        x = np.empty(3 * len(self.eyes))
+        for k, fid in enumerate(self._tip_fid):
+            x[3 * k:3 * k + 3] = self._oMf[fid].translation
+        return x
 
     def tips_jacobian(self) -> np.ndarray:
         """All tip Jacobians stacked, shape (3·n_eyes, nq)."""
-        return np.vstack([self.tip_jacobian(i) for i in range(len(self.eyes))])
+        return self.tips_and_jacobian()[1].copy(order="F")
 
     def camera_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """(R_wc, p_wc): world ← optical frame of camera ``name``."""

@@ -68,5 +68,5 @@ def test_same_seed_same_head_other_seed_other_head():
 
 
 def test_model_errors_need_the_mujoco_sim():
-    with pytest.raises(ConfigError, match="need sim.kind: mujoco"):
+    with pytest.raises(ConfigError, match=r"need sim\.kind: mujoco"):
         build(load_config(TASKS / "default.yaml", ["model_errors.link_offset_mm=1"]))

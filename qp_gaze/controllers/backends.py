@@ -52,6 +52,11 @@ def _csc_coordinates(M: sp.csc_matrix) -> tuple[np.ndarray, np.ndarray]:
     return M.indices.copy(), cols
 
 
+def _flat(idx: tuple[np.ndarray, np.ndarray], ncols: int) -> np.ndarray:
+    """Flat (C-order) positions of (rows, cols) in a dense matrix with ``ncols`` columns."""
+    return idx[0] * ncols + idx[1]
+
+
 class OsqpBackend(QpBackend):
     name = "osqp"
 
@@ -66,6 +71,8 @@ class OsqpBackend(QpBackend):
         # Index arrays that read CSC value order straight out of dense H and [I; C].
         self._P_idx = _csc_coordinates(P)
         self._A_idx = _csc_coordinates(A)
+        self._P_flat = _flat(self._P_idx, n)
+        self._A_flat = _flat(self._A_idx, n)
         self._A_dense = np.vstack([np.eye(nb, n), np.zeros((m, n))])
         self._nb = nb
         self._l = np.empty(nb + m)
@@ -77,24 +84,31 @@ class OsqpBackend(QpBackend):
             polishing=settings.polishing, warm_starting=True, verbose=False,
         )
         self._solved = int(osqp.SolverStatus.OSQP_SOLVED)
+        # The compiled solver under osqp.OSQP: its update/solve wrappers cost more than the
+        # update itself (a ±OSQP_INFTY clip of l, u — a no-op here, every bound is finite — a
+        # derivative cache and a results namespace built per call).
+        self._ext = self._solver._solver
 
     def solve(self, H, g, lb, ub, C=None, cl=None, cu=None):
-        nb = self._nb
+        nb, ext = self._nb, self._ext
+        lo, up = self._l, self._u
         if nb:
-            self._l[:nb] = lb
-            self._u[:nb] = ub
-        kwargs = {}
+            lo[:nb] = lb
+            up[:nb] = ub
+        Ax = None
         if self.m:
             self._A_dense[nb:] = C
-            self._l[nb:] = cl
-            self._u[nb:] = cu
-            kwargs["Ax"] = self._A_dense[self._A_idx]
-        self._solver.update(q=g, l=self._l, u=self._u, Px=H[self._P_idx], **kwargs)
-        res = self._solver.solve(raise_error=False)
-        self.iterations = int(res.info.iter)
-        if int(res.info.status_val) != self._solved:
-            raise NoSolutionFound(self.name, f"{res.info.status} (n={self.n})")
-        return np.asarray(res.x)
+            lo[nb:] = cl
+            up[nb:] = cu
+            Ax = self._A_dense.take(self._A_flat)
+        ext.update_data_vec(g, lo, up)
+        ext.update_data_mat(P_x=H.take(self._P_flat), P_i=None, A_x=Ax, A_i=None)
+        ext.solve()
+        info = ext.info
+        self.iterations = int(info.iter)
+        if int(info.status_val) != self._solved:
+            raise NoSolutionFound(self.name, f"{info.status} (n={self.n})")
+        return np.array(ext.solution.x)
 
 
 class DaqpBackend(QpBackend):

@@ -7,6 +7,7 @@ tick ahead, q + q̇·dt ∈ [q_lo, q_hi] (virtual lengths included).
 
 from __future__ import annotations
 
+import math
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -51,6 +52,12 @@ class Controller(ABC):
         self.W = np.ones(model.nq) if joint_weights is None else np.asarray(joint_weights, float)
         if self.W.shape != (model.nq,) or np.any(self.W <= 0):
             raise ValueError(f"joint_weights must be {model.nq} positive numbers")
+        # Per-tick buffers of the fast path.
+        self._v = model.velocity_limit
+        self._neg_v = -model.velocity_limit
+        self._lb = np.empty(model.nq)
+        self._ub = np.empty(model.nq)
+        self._b = np.empty(3 * len(model.eyes))
 
     def velocity_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Hard bounds (lb, ub) on q̇: velocity limits ∩ position limits after one tick.
@@ -58,10 +65,27 @@ class Controller(ABC):
         If q is already outside a limit (pushed there by a disturbance), the bound pulls back
         at no more than the velocity limit; lb ≤ ub always holds.
         """
-        v = self.model.velocity_limit
-        lb = np.clip((self.model.lower - q) / self.dt, -v, v)
-        ub = np.clip((self.model.upper - q) / self.dt, -v, v)
+        lb, ub = self._bounds(q)
+        return lb.copy(), ub.copy()
+
+    def _bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`velocity_bounds` into the controller's buffers (overwritten every tick);
+        clip(x, −v, v) computed as min(max(x, −v), v), which is what np.clip does."""
+        lb, ub, dt = self._lb, self._ub, self.dt
+        np.subtract(self.model.lower, q, out=lb)
+        np.divide(lb, dt, out=lb)
+        np.maximum(lb, self._neg_v, out=lb)
+        np.minimum(lb, self._v, out=lb)
+        np.subtract(self.model.upper, q, out=ub)
+        np.divide(ub, dt, out=ub)
+        np.maximum(ub, self._neg_v, out=ub)
+        np.minimum(ub, self._v, out=ub)
         return lb, ub
+
+    def _gaze(self, state: TickState) -> tuple[np.ndarray, np.ndarray]:
+        """The gaze rows (J, b) at the updated model, in buffers (overwritten every tick)."""
+        x, J = self.model.tips_and_jacobian()
+        return J, self.tasks.gaze.velocity_into(x, state.r, state.rdot, self._b)
 
     def step(self, q: np.ndarray, r: np.ndarray, rdot: np.ndarray, t: float) -> ControlResult:
         """One control tick. Updates the model's kinematics at q."""
@@ -77,3 +101,14 @@ class Controller(ABC):
 
     def reset(self) -> None:  # noqa: B027 - optional hook, most controllers keep no state
         """Forget warm starts and internal state."""
+
+
+def all_finite(x: np.ndarray) -> bool:
+    """np.all(np.isfinite(x)), fast: a finite sum means every entry is finite."""
+    return math.isfinite(float(np.add.reduce(x))) or bool(np.all(np.isfinite(x)))
+
+
+def clip_into_new(x: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
+    """np.clip(x, lb, ub) as a new array (min(max(x, lb), ub), bit for bit)."""
+    out = np.maximum(x, lb)
+    return np.minimum(out, ub, out=out)

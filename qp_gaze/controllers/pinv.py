@@ -13,8 +13,9 @@ With ``scale_to_velocity_limits`` the whole q̇ is scaled down (direction kept) 
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import lapack
 
-from qp_gaze.controllers.base import Controller, ControlResult
+from qp_gaze.controllers.base import Controller, ControlResult, all_finite
 from qp_gaze.model import HeadModel
 from qp_gaze.tasks import TaskRows, TaskSet, TickState
 
@@ -29,6 +30,35 @@ def nullspace_velocity(rows: list[TaskRows], nq: int) -> np.ndarray:
         H += r.weight * r.A.T @ r.A
         g += r.weight * r.A.T @ r.b
     return np.linalg.solve(H, g)
+
+
+def nullspace_velocity_select(sel: list[tuple[np.ndarray, np.ndarray, float]],
+                              nq: int) -> np.ndarray:
+    """:func:`nullspace_velocity` for selection rows (indices, b, weight): H is diagonal, so
+    q̇ₙ = g / diag(H) per joint (0 where no task speaks)."""
+    h = np.full(nq, 1e-12)
+    g = np.zeros(nq)
+    for idx, b, w in sel:
+        np.add.at(h, idx, w)
+        np.add.at(g, idx, w * b)
+    return g / h
+
+
+def _lambda2(M: np.ndarray, J: np.ndarray, sqrt_winv: np.ndarray, damping: float,
+             threshold: float) -> float:
+    """λ² of :func:`weighted_pinv`: 0 unless σ_min(JW^(-1/2)) < threshold. σ_min² is the
+    smallest eigenvalue of M = JW⁻¹Jᵀ, so a Cholesky factorisation of M − threshold²·I that
+    succeeds proves σ_min > threshold without the SVD."""
+    if threshold <= 0:
+        return 0.0
+    m = M.shape[0]
+    shifted = M - (threshold * threshold) * np.eye(m)
+    if lapack.dpotrf(shifted, lower=1, clean=0, overwrite_a=1)[1] == 0:
+        return 0.0
+    sigma_min = float(np.linalg.svd(J * sqrt_winv, compute_uv=False)[-1])
+    if sigma_min < threshold:
+        return (1.0 - (sigma_min / threshold) ** 2) * damping**2
+    return 0.0
 
 
 def weighted_pinv(J: np.ndarray, W: np.ndarray, damping: float,
@@ -61,8 +91,39 @@ class PinvController(Controller):
         self.singular_threshold = singular_threshold
         self.scale_to_velocity_limits = scale_to_velocity_limits
         self.last_lambda = 0.0
+        self._winv = 1.0 / self.W
+        self._sqrt_winv = np.sqrt(self._winv)
+        self._eye = np.eye(model.nq)
 
     def _solve(self, state: TickState) -> ControlResult:
+        J, b = self._gaze(state)
+        m = J.shape[0]
+        JWi = J * self._winv
+        M = JWi @ J.T
+        lam2 = _lambda2(M, J, self._sqrt_winv, self.damping, self.singular_threshold)
+        self.last_lambda = float(np.sqrt(lam2))
+        if lam2 != 0.0:
+            M = M + lam2 * np.eye(m)
+        X, info = lapack.dgesv(M, JWi)[2:]
+        if info != 0:  # singular M (only without damping): the reference path raises too
+            return self._solve_reference(state)
+        Jp = X.T
+        sel = self.tasks.secondary_select(self.model, state)
+        if sel:
+            qdot_n = nullspace_velocity_select(sel, self.model.nq)
+            qdot = Jp @ b + (self._eye - Jp @ J) @ qdot_n
+        else:
+            qdot = Jp @ b
+        if self.scale_to_velocity_limits:
+            ratio = float(np.max(np.abs(qdot) / self._v))
+            if ratio > 1.0:
+                qdot = qdot / ratio
+        if not all_finite(qdot):
+            return ControlResult(np.zeros(self.model.nq), "non-finite pseudoinverse; holding")
+        return ControlResult(qdot, "solved")
+
+    def _solve_reference(self, state: TickState) -> ControlResult:
+        """The straightforward implementation (the fast :meth:`_solve` gives the same q̇)."""
         gaze = self.tasks.gaze.rows(self.model, state)
         Jp, self.last_lambda = weighted_pinv(gaze.A, self.W, self.damping,
                                              self.singular_threshold)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import placo
 
-from qp_gaze.controllers.base import Controller, ControlResult
+from qp_gaze.controllers.base import Controller, ControlResult, all_finite, clip_into_new
 from qp_gaze.model import HeadModel
 from qp_gaze.tasks import TaskSet, TickState
 
@@ -57,6 +57,8 @@ class PlacoController(Controller):
         # One joints task per secondary task, re-targeted every tick (secondary tasks are
         # selection rows: each row asks one joint for a velocity).
         self._joint_tasks: dict[str, placo.JointsTask] = {}
+        # Where each of our joints sits in placo's configuration vector (set/read it whole).
+        self._offsets = np.array([self.robot.get_joint_offset(n) for n in model.names])
 
     def _joints_task(self, key: str, weight: float):
         task = self._joint_tasks.get(key)
@@ -68,29 +70,32 @@ class PlacoController(Controller):
 
     def _solve(self, state: TickState) -> ControlResult:
         m, dt = self.model, self.dt
-        for i, name in enumerate(m.names):
-            self.robot.set_joint(name, float(state.q[i]))
-        self.robot.update_kinematics()
-        gaze = self.tasks.gaze.rows(m, state)
-        tips = m.tips()
+        robot = self.robot
+        q_full = robot.state.q
+        q_full[self._offsets] = state.q
+        robot.state.q = q_full
+        robot.update_kinematics()
+        x, _ = m.tips_and_jacobian()
+        b = self.tasks.gaze.velocity_into(x, state.r, state.rdot, self._b)
+        target = x + dt * b
         for k, task in enumerate(self._tips):
-            task.target_world = tips[3 * k:3 * k + 3] + dt * gaze.b[3 * k:3 * k + 3]
+            task.target_world = target[3 * k:3 * k + 3]
+        names = m.names
         for t in self.tasks.secondary:
-            rows = t.rows(m, state)
-            task = self._joints_task(t.name, rows.weight if rows is not None else 0.0)
+            sel = t.select(m, state)
+            task = self._joints_task(t.name, sel[2] if sel is not None else 0.0)
             targets = {}
-            if rows is not None:
-                for r, b in zip(rows.A, rows.b, strict=True):
-                    i = int(np.argmax(r))
-                    targets[m.names[i]] = float(state.q[i] + dt * b)
+            if sel is not None:
+                idx, bs, _ = sel
+                for i, v in zip(idx.tolist(), (state.q[idx] + dt * bs).tolist(), strict=True):
+                    targets[names[i]] = v
             task.set_joints(targets)
         try:
             self.solver.solve(True)
         except RuntimeError as exc:
             return ControlResult(np.zeros(m.nq), f"fallback: placo: {exc}")
-        q_new = np.array([self.robot.get_joint(n) for n in m.names])
-        qdot = (q_new - state.q) / dt
-        if not np.all(np.isfinite(qdot)):
+        qdot = (robot.state.q[self._offsets] - state.q) / dt
+        if not all_finite(qdot):
             return ControlResult(np.zeros(m.nq), "fallback: placo returned non-finite q")
-        lb, ub = self.velocity_bounds(state.q)
-        return ControlResult(np.clip(qdot, lb, ub), "solved")
+        lb, ub = self._bounds(state.q)
+        return ControlResult(clip_into_new(qdot, lb, ub), "solved")

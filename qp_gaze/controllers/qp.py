@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from qp_gaze.controllers.backends import BACKENDS, SolverSettings
-from qp_gaze.controllers.base import Controller, ControlResult
+from qp_gaze.controllers.base import Controller, ControlResult, all_finite, clip_into_new
 from qp_gaze.controllers.pinv import weighted_pinv
 from qp_gaze.errors import NoSolutionFound
 from qp_gaze.model import HeadModel
@@ -78,6 +78,30 @@ class QpController(Controller):
         self._stage2 = (backend(k, n, self.settings, box=False)
                         if self.priority == "strict" and k > 0 else None)
         self._reg = np.diag(self.W)
+        # Soft priority's objective, assembled in place every tick (see _soft_objective).
+        self._H = np.empty((n, n))
+        self._Hdiag = self._H.reshape(-1)[:: n + 1]  # a view of H's diagonal
+        self._g = np.empty(n)
+        self._tmp = np.empty(n)
+        self._damp_diag = self.damping * self.W  # the diagonal of damping·diag(W), bit for bit
+
+    def _soft_objective(self, J: np.ndarray, b: np.ndarray, w_gaze: float,
+                        sel: list[tuple[np.ndarray, np.ndarray, float]]
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """H = w_g·JᵀJ + Σ wᵢSᵢᵀSᵢ + λ·diag(W), g = −w_g·Jᵀb − Σ wᵢSᵢᵀbᵢ for selection rows
+        (indices, b, w): JᵀJ once, the selection rows straight onto the diagonal — the same
+        floating-point operations, in the same order, as _normal_equations + λ·reg."""
+        H, Hd, g, tmp = self._H, self._Hdiag, self._g, self._tmp
+        np.matmul(J.T, J, out=H)
+        np.multiply(w_gaze, H, out=H)
+        np.matmul(J.T, b, out=tmp)
+        np.multiply(w_gaze, tmp, out=tmp)
+        np.subtract(0.0, tmp, out=g)
+        for idx, bs, w in sel:
+            np.add.at(Hd, idx, w)
+            np.subtract.at(g, idx, w * bs)
+        Hd += self._damp_diag
+        return H, g
 
     def _gaze_optimum(self, gaze: TaskRows, lb: np.ndarray, ub: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray, int]:
@@ -127,6 +151,35 @@ class QpController(Controller):
         return qdot_p + Z @ z
 
     def _solve(self, state: TickState) -> ControlResult:
+        if self.priority == "soft":
+            return self._solve_soft(state)
+        return self._solve_reference(state)
+
+    def _solve_soft(self, state: TickState) -> ControlResult:
+        lb, ub = self._bounds(state.q)
+        J, b = self._gaze(state)
+        sel = self.tasks.secondary_select(self.model, state)
+        H, g = self._soft_objective(J, b, self.tasks.gaze.weight, sel)
+        try:
+            qdot = self._stage1.solve(H, g, lb, ub)
+            if not all_finite(qdot):
+                raise NoSolutionFound(self.solver, "non-finite solution")
+        except NoSolutionFound as exc:
+            return self._fallback(J, b, lb, ub, exc)
+        return ControlResult(clip_into_new(qdot, lb, ub), "solved", self._stage1.iterations)
+
+    def _fallback(self, J: np.ndarray, b: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+                  exc: NoSolutionFound) -> ControlResult:
+        self.fallbacks += 1
+        Jp, _ = weighted_pinv(J, self.W, 0.05, 0.05)
+        qdot = Jp @ b
+        if not np.all(np.isfinite(qdot)):
+            qdot = np.zeros(self.model.nq)
+        return ControlResult(np.clip(qdot, lb, ub), f"fallback: {exc}")
+
+    def _solve_reference(self, state: TickState) -> ControlResult:
+        """The straightforward implementation, the strict one's path (the fast soft path gives
+        the same q̇)."""
         q = state.q
         lb, ub = self.velocity_bounds(q)
         gaze = self.tasks.gaze.rows(self.model, state)

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from qp_gaze.config import TasksConfig
 from qp_gaze.errors import ConfigError
 from qp_gaze.model import HeadModel
-from qp_gaze.tasks.base import Task, TaskRows, TickState, selection
+from qp_gaze.tasks.base import SelectionTask, Task, TaskRows, TickState, selection
 from qp_gaze.tasks.gaze import GazeTask
 from qp_gaze.tasks.joint_limits import JointLimitTask
 from qp_gaze.tasks.nodding import NoddingTask
@@ -42,6 +44,13 @@ class TaskSet:
     def secondary_rows(self, model: HeadModel, state: TickState) -> list[TaskRows]:
         return [r for t in self.secondary if (r := t.rows(model, state)) is not None]
 
+    def secondary_select(self, model: HeadModel, state: TickState
+                         ) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        """:meth:`secondary_rows` as (indices, b, weight) — every secondary task is a selection
+        task — in the same order, without building the selection matrices."""
+        return [r for t in (self.nodding, self.joint_limits, self.teleop, self.posture)
+                if (r := t.select(model, state)) is not None]
+
     def check_joints(self, model: HeadModel, source: str) -> None:
         """Raise ConfigError if a task names a joint the model does not control."""
         if self.nodding.joint not in model.joint_names:
@@ -58,6 +67,7 @@ __all__ = [
     "JointLimitTask",
     "NoddingTask",
     "PostureTask",
+    "SelectionTask",
     "Task",
     "TaskRows",
     "TaskSet",

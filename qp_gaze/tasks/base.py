@@ -22,7 +22,7 @@ class TaskRows:
     weight: float
 
 
-@dataclass
+@dataclass(slots=True)
 class TickState:
     """Everything a task may read this tick (the model is already updated at q)."""
 
@@ -42,7 +42,26 @@ class Task(ABC):
     def rows(self, model: HeadModel, state: TickState) -> TaskRows | None: ...
 
 
-def selection(model: HeadModel, indices: list[int]) -> np.ndarray:
+class SelectionTask(Task):
+    """A task whose rows each ask one joint for a velocity, A = S (rows of the identity).
+
+    :meth:`select` gives them as (indices into q, b, weight) — what the controllers' per-tick
+    path uses, without building S; :meth:`rows` builds the equivalent :class:`TaskRows`.
+    """
+
+    @abstractmethod
+    def select(self, model: HeadModel, state: TickState
+               ) -> tuple[np.ndarray, np.ndarray, float] | None: ...
+
+    def rows(self, model: HeadModel, state: TickState) -> TaskRows | None:
+        sel = self.select(model, state)
+        if sel is None:
+            return None
+        idx, b, w = sel
+        return TaskRows(selection(model, idx), b.copy(), w)
+
+
+def selection(model: HeadModel, indices: list[int] | np.ndarray) -> np.ndarray:
     """Rows of the identity picking joints ``indices`` of q."""
     S = np.zeros((len(indices), model.nq))
     S[np.arange(len(indices)), indices] = 1.0

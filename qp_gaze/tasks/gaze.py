@@ -30,6 +30,16 @@ class GazeTask(Task):
         """Stacked e = r − x_vm [m], shape (3·n_eyes,)."""
         return np.tile(r, len(model.eyes)) - model.tips()
 
+    def velocity_into(self, x: np.ndarray, r: np.ndarray, rdot: np.ndarray,
+                      out: np.ndarray) -> np.ndarray:
+        """The rows' b = ṙ + Kp·(r − x_vm) per eye, from the stacked tips x, written into out
+        (the same floating-point operations as :meth:`rows`, without tiling)."""
+        e = out.reshape(-1, 3)
+        np.subtract(r, x.reshape(-1, 3), out=e)
+        np.multiply(self.kp, out, out=out)
+        np.add(rdot, e, out=e)
+        return out
+
     def rows(self, model: HeadModel, state: TickState) -> TaskRows:
         n = len(model.eyes)
         b = np.tile(state.rdot, n) + self.kp * self.error(model, state.r)

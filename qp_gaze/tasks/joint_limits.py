@@ -16,10 +16,10 @@ from __future__ import annotations
 import numpy as np
 
 from qp_gaze.model import HeadModel
-from qp_gaze.tasks.base import Task, TaskRows, TickState
+from qp_gaze.tasks.base import SelectionTask, TickState
 
 
-class JointLimitTask(Task):
+class JointLimitTask(SelectionTask):
     """Args:
     enabled: whether the task gives rows at all.
     weight: weight as a secondary task.
@@ -44,13 +44,12 @@ class JointLimitTask(Task):
         q_thr = c + np.sign(d) * self.threshold * h
         return np.where(np.abs(d) >= self.threshold * h, -self.ka * (q[:n] - q_thr), 0.0)
 
-    def rows(self, model: HeadModel, state: TickState) -> TaskRows | None:
+    def select(self, model: HeadModel, state: TickState
+               ) -> tuple[np.ndarray, np.ndarray, float] | None:
         if not self.enabled:
             return None
         v = self.velocity(model, state.q)
         active = np.flatnonzero(v)
         if active.size == 0:
             return None
-        A = np.zeros((active.size, model.nq))
-        A[np.arange(active.size), active] = 1.0
-        return TaskRows(A, v[active], self.weight)
+        return active, v[active], self.weight

@@ -15,10 +15,10 @@ import math
 import numpy as np
 
 from qp_gaze.model import HeadModel
-from qp_gaze.tasks.base import Task, TaskRows, TickState, selection
+from qp_gaze.tasks.base import SelectionTask, TickState
 
 
-class NoddingTask(Task):
+class NoddingTask(SelectionTask):
     """Args:
     mode: ``off`` | ``secondary`` | ``disturbance``.
     joint: the joint that nods (the neck pitch).
@@ -38,6 +38,7 @@ class NoddingTask(Task):
         self.frequency_hz = frequency_hz
         self.kn = kn
         self.weight = weight
+        self._cache: tuple[HeadModel, np.ndarray] | None = None
 
     def reference(self, t: float) -> float:
         """A·sin(ωt) [rad]."""
@@ -47,9 +48,12 @@ class NoddingTask(Task):
         """Kₙ·(A·sin(ωt) − q) [rad/s]."""
         return self.kn * (self.reference(t) - q_joint)
 
-    def rows(self, model: HeadModel, state: TickState) -> TaskRows | None:
+    def select(self, model: HeadModel, state: TickState
+               ) -> tuple[np.ndarray, np.ndarray, float] | None:
         if self.mode != "secondary":
             return None
-        i = model.index(self.joint)
-        return TaskRows(selection(model, [i]), np.array([self.velocity(state.q[i], state.t)]),
-                        self.weight)
+        if self._cache is None or self._cache[0] is not model:
+            self._cache = (model, np.array([model.index(self.joint)]))
+        idx = self._cache[1]
+        i = int(idx[0])
+        return idx, np.array([self.velocity(state.q[i], state.t)]), self.weight

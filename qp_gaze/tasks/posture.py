@@ -7,11 +7,13 @@ With a small weight it only decides what the other tasks leave open.
 
 from __future__ import annotations
 
+import numpy as np
+
 from qp_gaze.model import HeadModel
-from qp_gaze.tasks.base import Task, TaskRows, TickState, selection
+from qp_gaze.tasks.base import SelectionTask, TickState
 
 
-class PostureTask(Task):
+class PostureTask(SelectionTask):
     """Args:
     weight: weight (small: it is a tie-breaker).
     gain: [1/s].
@@ -22,10 +24,14 @@ class PostureTask(Task):
     def __init__(self, weight: float, gain: float) -> None:
         self.weight = weight
         self.gain = gain
+        self._cache: tuple[HeadModel, np.ndarray] | None = None
 
-    def rows(self, model: HeadModel, state: TickState) -> TaskRows | None:
+    def select(self, model: HeadModel, state: TickState
+               ) -> tuple[np.ndarray, np.ndarray, float] | None:
         if self.weight <= 0:
             return None
         n = model.n_joints
+        if self._cache is None or self._cache[0] is not model:
+            self._cache = (model, np.arange(n))
         b = self.gain * (model.rest[:n] - state.q[:n])
-        return TaskRows(selection(model, list(range(n))), b, self.weight)
+        return self._cache[1], b, self.weight

@@ -8,10 +8,10 @@ from __future__ import annotations
 import numpy as np
 
 from qp_gaze.model import HeadModel
-from qp_gaze.tasks.base import Task, TaskRows, TickState, selection
+from qp_gaze.tasks.base import SelectionTask, TickState
 
 
-class TeleopTask(Task):
+class TeleopTask(SelectionTask):
     """Args:
     weight: weight as a secondary task.
     joints: the teleoperated joints (the three neck joints for the paper's experiment).
@@ -26,6 +26,7 @@ class TeleopTask(Task):
         self.weight = weight
         self.joints = list(joints)
         self.velocity_rad_s = np.array(velocity_rad_s, dtype=float)
+        self._cache: tuple[HeadModel, np.ndarray] | None = None
 
     def set_velocity(self, velocity_rad_s: list[float] | np.ndarray) -> None:
         v = np.asarray(velocity_rad_s, dtype=float)
@@ -33,8 +34,10 @@ class TeleopTask(Task):
             raise ValueError(f"teleop velocity needs {len(self.joints)} finite values, got {v}")
         self.velocity_rad_s = v
 
-    def rows(self, model: HeadModel, state: TickState) -> TaskRows | None:
+    def select(self, model: HeadModel, state: TickState
+               ) -> tuple[np.ndarray, np.ndarray, float] | None:
         if self.weight <= 0 or not self.joints or not np.any(self.velocity_rad_s):
             return None
-        idx = [model.index(j) for j in self.joints]
-        return TaskRows(selection(model, idx), self.velocity_rad_s.copy(), self.weight)
+        if self._cache is None or self._cache[0] is not model:
+            self._cache = (model, np.array([model.index(j) for j in self.joints], dtype=int))
+        return self._cache[1], self.velocity_rad_s.copy(), self.weight

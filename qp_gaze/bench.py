@@ -1,0 +1,367 @@
+"""``qp-gaze bench``: the control tick of every controller, and of placo itself, on one problem.
+
+One process, one run: the nodding scenario (nodding as a secondary task) with the head-pitch
+limit tightened to ±0.2 rad and the target on the joint-limit experiment's vertical sinusoid, so
+the limit is active during part of the run. The run's states (q, r, ṙ, t) are recorded once (qp,
+soft, OSQP, closed loop) and replayed to every variant, so all of them solve the same problems.
+A tick is everything from (q, r, ṙ, t) to the next q: kinematics, tasks, building and solving,
+q + q̇·dt. The variants are interleaved in blocks of 50 ticks (rotating order), so that a busy
+machine slows them alike; each is warmed up first.
+
+Variants: the kinematics floor (pinocchio FK + the two tip Jacobians), pinv, qp on OSQP / DAQP /
+proxsuite, our placo mode, and **placo itself**: its KinematicsSolver on the same augmented URDF
+with the same tasks (two position tasks, the nodding and posture joints tasks, joint and velocity
+limits on), ``update_kinematics`` + ``solve(True)`` per tick, with as little Python around it as
+placo allows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from qp_gaze.config import load_config
+from qp_gaze.system import build
+
+TASK_FILE = Path(__file__).resolve().parents[1] / "tasks" / "nodding.yaml"
+OVERRIDES = [
+    "sim.kind=kinematic", "perception.mode=truth", "tasks.nodding.mode=secondary",
+    "limits.position_rad.head_pitch=[-0.2,0.2]", "scenario.kind=sinusoid",
+    "scenario.position_m=[1.095,0.0,1.62]", "scenario.amplitude_m=[0.0,0.0,1.0]",
+    "scenario.frequency_hz=0.1",
+]
+VIOLATION_TOL = 1e-9
+QP_SOLVERS = ("osqp", "daqp", "proxsuite")
+
+
+def _cfg(extra: list[str] = ()):
+    return load_config(TASK_FILE, [*OVERRIDES, *extra])
+
+
+def record_states(ticks: int) -> dict[str, np.ndarray]:
+    """The closed-loop run of qp (soft, OSQP) whose states every variant replays."""
+    s = build(_cfg(), mode="qp", sim="kinematic")
+    m, dt = s.model, s.controller.dt
+    q = s.q0.copy()
+    out = {"q": np.empty((ticks, m.nq)), "r": np.empty((ticks, 3)),
+           "rdot": np.empty((ticks, 3)), "t": np.empty(ticks)}
+    for k in range(ticks):
+        t = k * dt
+        r, rdot = s.scenario.target(t)
+        out["q"][k], out["r"][k], out["rdot"][k], out["t"][k] = q, r, rdot, t
+        q = np.clip(q + s.controller.step(q, r, rdot, t).qdot * dt, m.lower, m.upper)
+    return out
+
+
+class _Variant:
+    """One thing to time: ``tick(q, r, ṙ, t) → (next q, solved?)``."""
+
+    def __init__(self, name: str, tick, reset=None, lower=None, upper=None) -> None:
+        self.name, self.tick, self._reset = name, tick, reset
+        self.lower, self.upper = lower, upper
+        self.times: list[float] = []
+        self.failures = 0
+        self.violations = 0
+
+    def reset(self) -> None:
+        if self._reset is not None:
+            self._reset()
+
+
+def _controller_variant(name: str, mode: str, extra: list[str] = ()) -> _Variant:
+    s = build(_cfg(list(extra)), mode=mode, sim="kinematic")
+    ctrl, dt = s.controller, s.controller.dt
+
+    def tick(q, r, rdot, t):
+        res = ctrl.step(q, r, rdot, t)
+        return q + res.qdot * dt, res.status == "solved"
+
+    return _Variant(name, tick, ctrl.reset, s.model.lower, s.model.upper)
+
+
+def _floor_variant() -> _Variant:
+    m = build(_cfg(), mode="pinv", sim="kinematic").model
+
+    def tick(q, r, rdot, t):
+        m.update(q)
+        m.tips_and_jacobian()
+        return None, True
+
+    return _Variant("kinematics floor (FK + 2 tip Jacobians)", tick)
+
+
+def _placo_peer() -> tuple[_Variant, object]:
+    """placo's KinematicsSolver on the augmented URDF, the same tasks and limits."""
+    import placo
+
+    cfg = _cfg()
+    s = build(cfg, mode="pinv", sim="kinematic")
+    m, tasks, dt = s.model, s.tasks, 1.0 / cfg.controller.rate_hz
+    tmp = tempfile.TemporaryDirectory(prefix="qp_gaze_bench_")
+    path = Path(tmp.name) / "augmented.urdf"
+    path.write_text(m.urdf_text, encoding="utf-8")
+    robot = placo.RobotWrapper(str(path), placo.Flags.ignore_collisions)
+    for name, value in cfg.robot.locked.items():
+        robot.set_joint(name, value)
+    for i, name in enumerate(m.names):
+        robot.set_joint_limits(name, float(m.lower[i]), float(m.upper[i]))
+        robot.set_velocity_limit(name, float(m.velocity_limit[i]))
+    solver = placo.KinematicsSolver(robot)
+    solver.mask_fbase(True)
+    for name in cfg.robot.locked:
+        solver.mask_dof(name)
+    solver.enable_joint_limits(True)
+    solver.enable_velocity_limits(True)
+    solver.dt = dt
+    solver.problem.regularization = cfg.controller.qp.damping
+    tips = []
+    for eye in m.eyes:
+        task = solver.add_position_task(eye.tip_frame, np.zeros(3))
+        task.configure(f"gaze_{eye.name}", "soft", tasks.gaze.weight)
+        tips.append((eye.tip_frame, task))
+    nod = tasks.nodding
+    nod_task = solver.add_joints_task()
+    nod_task.configure("nodding", "soft", nod.weight)
+    post = tasks.posture
+    post_task = solver.add_joints_task()
+    post_task.configure("posture", "soft", post.weight)
+    offsets = np.array([robot.get_joint_offset(n) for n in m.names])
+    i_nod = m.index(nod.joint)
+    n = m.n_joints
+    head = m.joint_names
+    rest = m.rest[:n]
+    kp, kn, amp, omega = tasks.gaze.kp, nod.kn, nod.amplitude_rad, 2 * math.pi * nod.frequency_hz
+
+    def tick(q, r, rdot, t):
+        qf = robot.state.q
+        qf[offsets] = q
+        robot.state.q = qf
+        robot.update_kinematics()
+        for frame, task in tips:
+            x = robot.get_T_world_frame(frame)[:3, 3]
+            task.target_world = x + dt * (rdot + kp * (r - x))
+        qn = q[i_nod]
+        nod_task.set_joint(nod.joint, qn + dt * kn * (amp * math.sin(omega * t) - qn))
+        post_task.set_joints(dict(zip(head, (q[:n] + dt * post.gain * (rest - q[:n])).tolist(),
+                                      strict=True)))
+        try:
+            solver.solve(True)
+        except RuntimeError:
+            return q.copy(), False
+        return robot.state.q[offsets], True
+
+    return _Variant("placo itself (KinematicsSolver)", tick, None, m.lower, m.upper), tmp
+
+
+def run_variants(variants: list[_Variant], states: dict[str, np.ndarray], warmup: int,
+                 block: int = 50) -> None:
+    """Warm up each variant on the first ticks, reset it, then replay all states, interleaved
+    in blocks of ``block`` ticks (every variant runs block k before any runs block k + 1; the
+    order rotates), so that load on the machine hits all variants alike while each block runs
+    with warm caches."""
+    n = len(states["t"])
+    rows = [(states["q"][k], states["r"][k], states["rdot"][k], float(states["t"][k]))
+            for k in range(n)]
+    for v in variants:
+        for row in rows[:warmup]:
+            v.tick(row[0].copy(), *row[1:])
+        v.reset()
+    clock = time.perf_counter
+    nv = len(variants)
+    for b, start in enumerate(range(0, n, block)):
+        for j in range(nv):
+            v = variants[(b + j) % nv]
+            times, tick = v.times, v.tick
+            for q, r, rdot, t in rows[start:start + block]:
+                qk = q.copy()
+                t0 = clock()
+                q_next, ok = tick(qk, r, rdot, t)
+                times.append(clock() - t0)
+                if not ok:
+                    v.failures += 1
+                if v.lower is not None and q_next is not None and (
+                        np.any(q_next < v.lower - VIOLATION_TOL)
+                        or np.any(q_next > v.upper + VIOLATION_TOL)):
+                    v.violations += 1
+
+
+def sections(states: dict[str, np.ndarray], solver: str, warmup: int) -> dict[str, float]:
+    """Median µs per section of the qp (soft) tick on ``solver``: kinematics, tasks, H/g
+    assembly (and bounds), the backend call (and, for OSQP, the compiled solve inside it),
+    and the rest (step's bookkeeping, clipping, result, integration)."""
+    from qp_gaze.controllers.base import clip_into_new
+    from qp_gaze.tasks import TickState
+
+    s = build(_cfg([f"controller.qp.solver={solver}"]), mode="qp", sim="kinematic")
+    c, m, dt = s.controller, s.model, s.controller.dt
+    ext = getattr(c._stage1, "_ext", None)
+    inner = []
+    if ext is not None:  # time the compiled solve inside the backend call
+        raw = ext.solve
+
+        class _Timed:
+            def __getattr__(self, name):
+                return getattr(ext, name)
+
+            def solve(self):
+                t0 = time.perf_counter()
+                raw()
+                inner.append(time.perf_counter() - t0)
+
+        c._stage1._ext = _Timed()
+    clock = time.perf_counter
+    out: dict[str, list[float]] = {k: [] for k in ("kinematics", "tasks", "H/g + bounds",
+                                                   "solver call", "tick")}
+    n = len(states["t"])
+    for k in range(n):
+        if k == warmup:
+            for v in out.values():
+                v.clear()
+            inner.clear()
+        q = states["q"][k].copy()
+        r, rdot, t = states["r"][k], states["rdot"][k], float(states["t"][k])
+        t0 = clock()
+        m.update(q)
+        st = TickState(q=q, r=r, rdot=rdot, t=t)
+        x, J = m.tips_and_jacobian()
+        t1 = clock()
+        b = s.tasks.gaze.velocity_into(x, r, rdot, c._b)
+        sel = s.tasks.secondary_select(m, st)
+        t2 = clock()
+        lb, ub = c._bounds(q)
+        H, g = c._soft_objective(J, b, s.tasks.gaze.weight, sel)
+        t3 = clock()
+        try:
+            qdot = c._stage1.solve(H, g, lb, ub)
+        except Exception:  # a failure is timed like a solve
+            qdot = np.zeros(m.nq)
+        t4 = clock()
+        _ = q + clip_into_new(qdot, lb, ub) * dt
+        t5 = clock()
+        for key, d in (("kinematics", t1 - t0), ("tasks", t2 - t1), ("H/g + bounds", t3 - t2),
+                       ("solver call", t4 - t3), ("tick", t5 - t0)):
+            out[key].append(d)
+    res = {k: float(np.median(v)) * 1e6 for k, v in out.items()}
+    if inner:
+        res["  of which compiled solve"] = float(np.median(inner)) * 1e6
+    # the whole tick of the real controller, for the overhead line
+    res["overhead (step, result, clip, integration)"] = max(
+        0.0, res["tick"] - sum(res[k] for k in ("kinematics", "tasks", "H/g + bounds",
+                                                "solver call")))
+    return res
+
+
+def machine() -> dict[str, str]:
+    import osqp
+
+    cpu = platform.processor() or "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    info = {"platform": platform.platform(), "python": platform.python_version(), "cpu": cpu,
+            "cores": str(len(__import__("os").sched_getaffinity(0))),
+            "numpy": np.__version__, "osqp": osqp.__version__}
+    from importlib.metadata import PackageNotFoundError, version
+
+    for mod, dist in (("daqp", "daqp"), ("proxsuite", "proxsuite"), ("placo", "placo"),
+                      ("pinocchio", "pin")):
+        try:
+            info[mod] = version(dist)
+        except PackageNotFoundError:
+            info[mod] = "missing"
+    return info
+
+
+def benchmark(ticks: int = 3000, warmup: int = 300) -> dict:
+    states = record_states(ticks)
+    variants = [_floor_variant(), _controller_variant("pinv", "pinv")]
+    variants += [_controller_variant(f"qp · {s}", "qp", [f"controller.qp.solver={s}"])
+                 for s in QP_SOLVERS]
+    variants.append(_controller_variant("placo mode (ours)", "placo"))
+    peer, tmp = _placo_peer()
+    variants.append(peer)
+    try:
+        run_variants(variants, states, warmup)
+    finally:
+        tmp.cleanup()
+    ref = float(np.median(peer.times)) * 1e6
+    rows = []
+    for v in variants:
+        med = float(np.median(v.times)) * 1e6
+        rows.append({"variant": v.name, "median_us": med,
+                     "p99_us": float(np.percentile(v.times, 99)) * 1e6,
+                     "ratio_to_placo": med / ref,
+                     "failures": v.failures if v.lower is not None else None,
+                     "violations": v.violations if v.lower is not None else None})
+    model = build(_cfg(), mode="pinv", sim="kinematic").model
+    i = model.index("head_pitch")
+    q_pitch = states["q"][:, i]
+    at_limit = int(np.sum((q_pitch > model.upper[i] - 1e-3) | (q_pitch < model.lower[i] + 1e-3)))
+    return {"ticks": ticks, "warmup": warmup, "scenario": {"file": str(TASK_FILE.name),
+                                                          "overrides": OVERRIDES},
+            "ticks_with_head_pitch_within_1mrad_of_limit": at_limit,
+            "machine": machine(), "results": rows,
+            "sections_us": {f"qp · {sv}": sections(states, sv, warmup) for sv in QP_SOLVERS}}
+
+
+def table(report: dict) -> str:
+    lines = ["| variant | median [µs] | p99 [µs] | × placo | failures | violations |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for r in report["results"]:
+        f = "–" if r["failures"] is None else str(r["failures"])
+        v = "–" if r["violations"] is None else str(r["violations"])
+        lines.append(f"| {r['variant']} | {r['median_us']:.1f} | {r['p99_us']:.1f} | "
+                     f"{r['ratio_to_placo']:.2f} | {f} | {v} |")
+    return "\n".join(lines)
+
+
+def sections_table(report: dict) -> str:
+    sec = report["sections_us"]
+    keys = list(next(iter(sec.values())))
+    names = list(sec)
+    lines = ["| section [µs, median] | " + " | ".join(names) + " |",
+             "|---|" + "---:|" * len(names)]
+    for k in keys:
+        lines.append(f"| {k} | " + " | ".join(
+            f"{sec[n][k]:.1f}" if k in sec[n] else "–" for n in names) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="qp-gaze bench", description=__doc__.splitlines()[0])
+    p.add_argument("--ticks", type=int, default=3000, help="control ticks per variant")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write results")
+    args = p.parse_args(argv)
+    if args.ticks < 10:
+        p.error("--ticks must be at least 10")
+    report = benchmark(args.ticks, warmup=min(300, args.ticks // 5))
+    m = report["machine"]
+    at_limit = report["ticks_with_head_pitch_within_1mrad_of_limit"]
+    print(f"{report['ticks']} ticks per variant, tasks/nodding.yaml with the head-pitch limit "
+          f"±0.2 rad and the vertical sinusoid ({at_limit} ticks at the limit)")
+    print(f"machine: {m['cpu']}, {m['cores']} cores, {m['platform']}, Python {m['python']}, "
+          f"numpy {m['numpy']}, osqp {m['osqp']}, daqp {m['daqp']}, proxsuite {m['proxsuite']}, "
+          f"placo {m['placo']}, pinocchio {m['pinocchio']}\n")
+    print(table(report))
+    print()
+    print(sections_table(report))
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

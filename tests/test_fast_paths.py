@@ -1,0 +1,150 @@
+"""The fast control tick gives the q̇ of the reference implementation (to 1e-9).
+
+``tests/data/fast_paths_reference.npz`` was written by the implementation *before* the tick was
+optimised (``python -m tests.test_fast_paths --record``): two recorded runs (the benchmark's
+nodding scenario with the head-pitch limit active, and the joint-limit scenario with every
+secondary task, non-uniform joint weights and random out-of-reach targets), their states
+(q, r, ṙ, t), and the q̇ every controller — pinv, placo, qp soft and strict on OSQP, DAQP and
+proxsuite — returned when that state sequence was replayed to a fresh controller. The test replays
+the same sequences to today's controllers.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qp_gaze.config import load_config
+from qp_gaze.system import build
+
+ROOT = Path(__file__).resolve().parents[1]
+FIXTURE = Path(__file__).resolve().parent / "data" / "fast_paths_reference.npz"
+TOL = 1e-9
+
+# The benchmark's scenario: nodding as a secondary task while the target moves on the vertical
+# sinusoid of the joint-limit experiment into the tightened head-pitch limit.
+KINEMATIC = ["sim.kind=kinematic", "perception.mode=truth"]
+LIMITED = [*KINEMATIC, "limits.position_rad.head_pitch=[-0.2,0.2]", "scenario.kind=sinusoid",
+           "scenario.position_m=[1.095,0.0,1.62]", "scenario.amplitude_m=[0.0,0.0,1.0]",
+           "scenario.frequency_hz=0.5"]
+CASES = {
+    "nodding_limited": ("nodding.yaml", LIMITED),
+    "all_tasks": ("joint_limits.yaml", [
+        *KINEMATIC, "tasks.nodding.mode=secondary", "scenario.frequency_hz=0.5",
+        "tasks.teleop.velocity_rad_s=[0.1,0.0,-0.05]",
+        "controller.joint_weights={neck_yaw: 3.0, left_eye_pan: 0.5}"]),
+}
+LOOP_TICKS, RANDOM_TICKS = 150, 50
+# proxsuite on strict priority's stage 2 takes 10–30 s per tick (in its C solve) once bounds are
+# active — a property of the reference too; it replays only the ticks before that.
+TICKS = {"qp_strict_proxsuite": 110}
+VARIANTS = ["pinv", "placo"] + [f"qp_{p}_{s}" for p in ("soft", "strict")
+                                 for s in ("osqp", "daqp", "proxsuite")]
+
+
+def _build(case: str, variant: str):
+    path, overrides = CASES[case]
+    mode, extra = variant, []
+    if variant.startswith("qp_"):
+        _, priority, solver = variant.split("_")
+        mode = "qp"
+        extra = [f"controller.qp.priority={priority}", f"controller.qp.solver={solver}"]
+    return build(load_config(ROOT / "tasks" / path, [*overrides, *extra]), mode=mode,
+                 sim="kinematic")
+
+
+def record_states(case: str) -> dict[str, np.ndarray]:
+    """A closed-loop run of qp (soft, OSQP), then random targets — in front, behind, inside the
+    head, far away — from where it ended (fallbacks, stage-1 QPs, saturated bounds)."""
+    s = _build(case, "qp_soft_osqp")
+    m, dt = s.model, s.controller.dt
+    q = s.q0.copy()
+    qs, rs, rds, ts = [], [], [], []
+    rng = np.random.default_rng(11)
+    eye = None
+    for k in range(LOOP_TICKS + RANDOM_TICKS):
+        t = k * dt
+        if k < LOOP_TICKS:
+            r, rdot = s.scenario.target(t)
+        else:
+            if eye is None:
+                m.update(q)
+                eye = m.tips()[:3]
+            r = eye + [rng.uniform([0.3, -1, -1], [4, 1, 1]),
+                       rng.uniform([-3, -1, -1], [-0.3, 1, 1]),
+                       rng.normal(0, 0.03, 3), 100.0 * rng.normal(size=3)][k % 4]
+            rdot = rng.normal(0, 0.5, 3)
+        qs.append(q.copy())
+        rs.append(np.array(r, float))
+        rds.append(np.array(rdot, float))
+        ts.append(t)
+        res = s.controller.step(q, r, rdot, t)
+        q = np.clip(q + res.qdot * dt, m.lower, m.upper)
+    return {"q": np.array(qs), "r": np.array(rs), "rdot": np.array(rds), "t": np.array(ts)}
+
+
+def replay(case: str, variant: str, states: dict[str, np.ndarray]) -> tuple[np.ndarray, list]:
+    ctrl = _build(case, variant).controller
+    out, status = [], []
+    n = TICKS.get(variant, len(states["t"]))
+    for q, r, rdot, t in zip(states["q"][:n], states["r"][:n], states["rdot"][:n],
+                             states["t"][:n], strict=True):
+        res = ctrl.step(q.copy(), r, rdot, float(t))
+        out.append(np.array(res.qdot, dtype=float))
+        status.append(res.status)
+    return np.array(out), status
+
+
+def record(path: Path = FIXTURE) -> None:
+    data: dict[str, np.ndarray] = {}
+    for case in CASES:
+        states = record_states(case)
+        for k, v in states.items():
+            data[f"{case}/{k}"] = v
+        for variant in VARIANTS:
+            qdot, status = replay(case, variant, states)
+            data[f"{case}/{variant}/qdot"] = qdot
+            data[f"{case}/{variant}/solved"] = np.array([s == "solved" for s in status])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, **data)
+
+
+@pytest.fixture(scope="module")
+def reference():
+    with np.load(FIXTURE) as f:
+        return dict(f)
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_fast_tick_gives_the_reference_qdot(reference, case, variant):
+    states = {k: reference[f"{case}/{k}"] for k in ("q", "r", "rdot", "t")}
+    qdot, status = replay(case, variant, states)
+    ref = reference[f"{case}/{variant}/qdot"]
+    assert qdot.shape == ref.shape
+    err = np.max(np.abs(qdot - ref), axis=1)
+    assert np.max(err) <= TOL, (f"{case}/{variant}: tick {int(np.argmax(err))} differs by "
+                                f"{np.max(err):.3g}")
+    assert np.array_equal(np.array([s == "solved" for s in status]),
+                          reference[f"{case}/{variant}/solved"])
+
+
+def test_the_recorded_runs_exercise_the_bounds(reference):
+    """The fixture is only worth something if limits are active in it."""
+    case = "nodding_limited"
+    q = reference[f"{case}/q"]
+    s = _build(case, "qp_soft_osqp")
+    i = s.model.index("head_pitch")
+    qdot = reference[f"{case}/qp_soft_osqp/qdot"]
+    nxt = q[:, i] + qdot[:, i] * s.controller.dt
+    assert np.sum(np.abs(nxt - s.model.upper[i]) < 1e-7) + \
+        np.sum(np.abs(nxt - s.model.lower[i]) < 1e-7) >= 10
+
+
+if __name__ == "__main__":
+    if "--record" in sys.argv:
+        record()
+        print(f"wrote {FIXTURE}")
