@@ -90,6 +90,11 @@ class Controller(ABC):
     def step(self, q: np.ndarray, r: np.ndarray, rdot: np.ndarray, t: float) -> ControlResult:
         """One control tick. Updates the model's kinematics at q."""
         start = time.perf_counter()
+        bad = [name for name, v in (("q", q), ("r", r), ("rdot", rdot))
+               if not np.all(np.isfinite(v))]
+        if bad:  # never let NaN/inf reach the kinematics or a solver: hold still
+            return ControlResult(np.zeros(self.model.nq), f"fallback: non-finite {', '.join(bad)}"
+                                 "; holding", 0, time.perf_counter() - start)
         self.model.update(q)
         result = self._solve(TickState(q=np.asarray(q, float), r=np.asarray(r, float),
                                        rdot=np.asarray(rdot, float), t=float(t)))

@@ -31,6 +31,7 @@ from qp_gaze.tasks import TaskRows, TaskSet, TickState
 
 # Stage 1 of strict priority: only there to make the QP strictly convex; the null space it
 # leaves is decided by stage 2, so it must not bias the gaze rows.
+FALLBACK_DAMPING = 0.05  # λ_max and σ threshold of the fallback's damped pseudoinverse
 STAGE1_REGULARISATION = 1e-4
 
 
@@ -164,18 +165,25 @@ class QpController(Controller):
             qdot = self._stage1.solve(H, g, lb, ub)
             if not all_finite(qdot):
                 raise NoSolutionFound(self.solver, "non-finite solution")
-        except NoSolutionFound as exc:
+        except Exception as exc:  # any solver fault (status, exception): send the safe command
             return self._fallback(J, b, lb, ub, exc)
         return ControlResult(clip_into_new(qdot, lb, ub), "solved", self._stage1.iterations)
 
     def _fallback(self, J: np.ndarray, b: np.ndarray, lb: np.ndarray, ub: np.ndarray,
-                  exc: NoSolutionFound) -> ControlResult:
+                  exc: Exception) -> ControlResult:
+        """The safe command when the solver fails: a damped pseudoinverse of the gaze rows
+        (λ_max = ε = FALLBACK_DAMPING) clipped into the bounds, or holding still if even that is
+        not finite. Counted in :attr:`fallbacks`; the next tick tries the solver again."""
         self.fallbacks += 1
-        Jp, _ = weighted_pinv(J, self.W, 0.05, 0.05)
-        qdot = Jp @ b
+        try:
+            Jp, _ = weighted_pinv(J, self.W, FALLBACK_DAMPING, FALLBACK_DAMPING)
+            qdot = Jp @ b
+        except (np.linalg.LinAlgError, ValueError):
+            qdot = np.zeros(self.model.nq)
         if not np.all(np.isfinite(qdot)):
             qdot = np.zeros(self.model.nq)
-        return ControlResult(np.clip(qdot, lb, ub), f"fallback: {exc}")
+        what = exc if isinstance(exc, NoSolutionFound) else f"{type(exc).__name__}: {exc}"
+        return ControlResult(np.clip(qdot, lb, ub), f"fallback: {what}")
 
     def _solve_reference(self, state: TickState) -> ControlResult:
         """The straightforward implementation, the strict one's path (the fast soft path gives
@@ -194,7 +202,7 @@ class QpController(Controller):
                 try:
                     qdot = self._secondary_in_nullspace(gaze.A, d, secondary, lb, ub)
                     iters += self._stage2.iterations if self._stage2 else 0
-                except NoSolutionFound:
+                except Exception:
                     # When bounds pin the gaze optimum, stage 2's feasible set is a thin face
                     # that a first-order solver may not converge on; q̇₁ is gaze-optimal and
                     # safe, so the secondary tasks just sit this tick out.
@@ -202,11 +210,6 @@ class QpController(Controller):
                     qdot = qdot1
             if not np.all(np.isfinite(qdot)):
                 raise NoSolutionFound(self.solver, "non-finite solution")
-        except NoSolutionFound as exc:
-            self.fallbacks += 1
-            Jp, _ = weighted_pinv(gaze.A, self.W, 0.05, 0.05)
-            qdot = Jp @ gaze.b
-            if not np.all(np.isfinite(qdot)):
-                qdot = np.zeros(self.model.nq)
-            return ControlResult(np.clip(qdot, lb, ub), f"fallback: {exc}")
+        except Exception as exc:  # any solver fault (status, exception): send the safe command
+            return self._fallback(gaze.A, gaze.b, lb, ub, exc)
         return ControlResult(np.clip(qdot, lb, ub), "solved", iters)

@@ -1,0 +1,105 @@
+"""Injected solver faults: the qp controller sends a safe command, counts it, and recovers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qp_gaze.errors import NoSolutionFound
+from qp_gaze.loop import Loop
+from tests.conftest import KINEMATIC, TASKS, make_system
+
+
+def _run(system, ticks):
+    loop = Loop(system)
+    for _ in range(ticks):
+        loop.tick()
+    return loop
+
+
+def _check_safe(loop):
+    m = loop.s.model
+    q = np.asarray(loop.log.q)
+    qdot = np.asarray(loop.log.qdot)
+    assert np.all(np.isfinite(qdot)) and np.all(np.isfinite(q))
+    assert np.all(q >= m.lower - 1e-12) and np.all(q <= m.upper + 1e-12)
+    assert np.all(np.abs(qdot) <= m.velocity_limit + 1e-12)
+    assert loop.stats.sent_beyond_limits == 0
+
+
+@pytest.mark.parametrize("priority", ["soft", "strict"])
+def test_iteration_limit_one_falls_back_every_tick_and_stays_safe(priority):
+    s = make_system(TASKS / "joint_limits.yaml", [*KINEMATIC, "controller.qp.max_iter=1",
+                                                  f"controller.qp.priority={priority}"], "qp")
+    loop = _run(s, 300)
+    c = s.controller
+    if priority == "soft":
+        assert c.fallbacks > 250
+        assert all(st.startswith("fallback: osqp found no solution")
+                   for st in loop.log.status[1:])
+    else:  # strict: a failed stage 2 sends the gaze-optimal stage-1 command instead
+        assert c.fallbacks + c.stage2_skipped > 250 and c.stage2_skipped > 0
+    _check_safe(loop)
+    # the damped-pseudoinverse fallback still tracks
+    uv = loop.log.uv[-1][loop.log.cameras.index("left_narrow")]
+    assert np.hypot(uv[0] - 320, uv[1] - 240) < 50
+
+
+class _Flaky:
+    """Wraps a backend: raises (an exception or a failed status) on chosen calls."""
+
+    def __init__(self, backend, fail_on: set[int], exc: Exception):
+        self.backend, self.fail_on, self.exc, self.calls = backend, fail_on, exc, 0
+        self.iterations = 0
+
+    def solve(self, *args, **kw):
+        self.calls += 1
+        if self.calls in self.fail_on:
+            raise self.exc
+        out = self.backend.solve(*args, **kw)
+        self.iterations = self.backend.iterations
+        return out
+
+
+@pytest.mark.parametrize("exc", [RuntimeError("segfault-like failure in the solver"),
+                                 NoSolutionFound("osqp", "primal infeasible"),
+                                 ValueError("bad matrix")],
+                         ids=["exception", "infeasible", "bad-data"])
+def test_solver_fault_is_counted_logged_and_recovered_from(exc):
+    s = make_system(overrides=[*KINEMATIC, "run.duration_s=3"], mode="qp")
+    ctrl = s.controller
+    ctrl._stage1 = _Flaky(ctrl._stage1, set(range(50, 60)), exc)
+    loop = _run(s, 200)
+    assert ctrl.fallbacks == 10
+    statuses = loop.log.status
+    assert all(st.startswith("fallback") for st in statuses[49:59])
+    assert type(exc).__name__ in statuses[49] or "no solution" in statuses[49]
+    assert all(st == "solved" for st in statuses[59:])  # recovered on the next good solve
+    _check_safe(loop)
+
+
+def test_infeasible_bounds_are_impossible_by_construction():
+    """A joint pushed past its limit (e.g. by a disturbance) still gets lb ≤ ub: the bound pulls
+    it back no faster than its speed limit."""
+    s = make_system(overrides=list(KINEMATIC), mode="qp")
+    m = s.model
+    q = m.rest.copy()
+    q[0] = m.upper[0] + 0.3  # far outside
+    q[1] = m.lower[1] - 0.3
+    lb, ub = s.controller.velocity_bounds(q)
+    assert np.all(lb <= ub)
+    res = s.controller.step(q, np.array([1.0, 0.0, 1.6]), np.zeros(3), 0.0)
+    assert res.ok and res.qdot[0] < 0 and res.qdot[1] > 0
+    assert np.all(res.qdot >= lb) and np.all(res.qdot <= ub)
+
+
+@pytest.mark.parametrize("mode", ["qp", "pinv", "placo"])
+@pytest.mark.parametrize("bad", ["q", "r", "rdot"])
+def test_non_finite_input_holds_still(mode, bad):
+    s = make_system(overrides=list(KINEMATIC), mode=mode)
+    args = {"q": s.q0.copy(), "r": np.array([1.0, 0.1, 1.6]), "rdot": np.zeros(3)}
+    args[bad] = args[bad].copy()
+    args[bad][0] = np.nan
+    res = s.controller.step(args["q"], args["r"], args["rdot"], 0.0)
+    assert not res.ok and f"non-finite {bad}" in res.status
+    assert np.all(res.qdot == 0)
