@@ -339,9 +339,56 @@ def sections_table(report: dict) -> str:
     return "\n".join(lines)
 
 
+LOOP_CASES = {
+    "projected perception": ["perception.mode=projected"],
+    "rendered wide stereo, 60 Hz, 640×480": ["perception.mode=rendered"],
+}
+_LOOP_CHILD = """
+import json, os, resource, sys, time
+os.environ.setdefault("MUJOCO_GL", "egl")
+from qp_gaze.config import load_config
+from qp_gaze.loop import Loop
+from qp_gaze.system import build
+cfg = load_config(sys.argv[1], sys.argv[3:])
+loop = Loop(build(cfg), keep_log=False)
+ticks = round(float(sys.argv[2]) / loop.dt)
+start = time.perf_counter()
+for _ in range(ticks):
+    loop.tick()
+wall = time.perf_counter() - start
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+print(json.dumps({"sim_s": ticks * loop.dt, "wall_s": wall, "peak_rss_mb": peak}))
+"""
+
+
+def loop_throughput(sim_s: float = 10.0) -> dict[str, dict[str, float]]:
+    """Real-time factor and peak memory of the nodding experiment in the MuJoCo closed loop,
+    each case in a fresh process (so the peak memory is its own)."""
+    import subprocess
+
+    out = {}
+    for name, extra in LOOP_CASES.items():
+        args = [sys.executable, "-c", _LOOP_CHILD, str(TASK_FILE), str(sim_s),
+                "sim.kind=mujoco", "tasks.nodding.mode=secondary", *extra]
+        res = subprocess.run(args, capture_output=True, text=True, check=True)
+        r = json.loads(res.stdout.strip().splitlines()[-1])
+        r["real_time_factor"] = r["sim_s"] / r["wall_s"]
+        out[name] = r
+    return out
+
+
+def loop_table(loops: dict[str, dict[str, float]]) -> str:
+    lines = ["| closed loop, 10 s of nodding in MuJoCo | real-time factor | peak memory [MB] |",
+             "|---|---:|---:|"]
+    lines += [f"| {k} | {v['real_time_factor']:.2f} | {v['peak_rss_mb']:.0f} |"
+              for k, v in loops.items()]
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="qp-gaze bench", description=__doc__.splitlines()[0])
     p.add_argument("--ticks", type=int, default=3000, help="control ticks per variant")
+    p.add_argument("--no-loop", action="store_true", help="skip the closed-loop throughput")
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write results")
     args = p.parse_args(argv)
     if args.ticks < 10:
@@ -357,6 +404,10 @@ def main(argv: list[str] | None = None) -> int:
     print(table(report))
     print()
     print(sections_table(report))
+    if not args.no_loop:
+        report["loop"] = loop_throughput()
+        print()
+        print(loop_table(report["loop"]))
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")

@@ -233,14 +233,20 @@ class MujocoSim:
             qdot[bad] = 0.0
         k = self._substeps(dt)
         m, d, h = self.model, self.data, self.h
-        sp = self.setpoint
-        for _ in range(k):
-            new = np.clip(sp + qdot * h, self.lower, self.upper)
-            # feed-forward = the set-point's actual rate (0 while it sits on a limit)
-            d.ctrl[self._avel] = np.clip((new - sp) / h, self._vel_lo, self._vel_hi)
-            d.ctrl[self._apos] = new + self.joint_offset
-            sp = new
+        # The set-point ramps at q̇ and stops at the limits: clip(sp₀ + j·q̇·h) for j = 1…k is
+        # the same as clipping after every step (sp₀ is inside and the ramp is monotone).
+        ramp = np.clip(self.setpoint + np.outer(np.arange(1, k + 1) * h, qdot),
+                       self.lower, self.upper)
+        prev = np.vstack([self.setpoint, ramp[:-1]])
+        # feed-forward = the set-point's actual rate (0 while it sits on a limit)
+        ff = np.clip((ramp - prev) / h, self._vel_lo, self._vel_hi)
+        pos = ramp + self.joint_offset
+        apos, avel, ctrl = self._apos, self._avel, d.ctrl
+        for j in range(k):
+            ctrl[avel] = ff[j]
+            ctrl[apos] = pos[j]
             mujoco.mj_step(m, d)
+        sp = ramp[-1].copy()
         self.setpoint = sp
         self._steps += k
         self._stale = True
