@@ -16,6 +16,7 @@ import argparse
 import contextlib
 import math
 import multiprocessing
+import numbers
 import os
 import signal
 import sys
@@ -62,6 +63,7 @@ DEMO_PERCEPTION = {"truth": "truth", "projected": "projected", "rendered": "proj
 COMPARE_OFF = "off"
 # Where the target may be put [m] (world: x forward, y left, z up): in front of the head.
 WORKSPACE = np.array([[0.15, 6.0], [-3.0, 3.0], [0.0, 3.5]])
+WORKSPACE_TEXT = "x 0.15–6, y ±3, z 0–3.5 m"
 NOD_FREQ_MAX_HZ = 2.0
 TELEOP_MAX_RAD_S = 0.5
 TELEOP_DEFAULT_WEIGHT = 0.01  # used when the task file gives teleop no weight
@@ -89,23 +91,61 @@ MAX_LAG_S = 0.5  # the control thread catches up on late ticks; beyond this it d
 RTF_WINDOW_S = 3.0  # the real-time factor is measured over this much wall time
 
 
-def _finite3(v) -> np.ndarray:
-    a = np.asarray(v, dtype=float).reshape(-1)
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
-        raise ValueError(f"need three finite numbers, got {v!r}")
-    return a
+def _short(v) -> str:
+    text = repr(v)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _real(value, what: str) -> float:
+    """``value`` as a finite float; anything else (a string, None, a list, NaN, ±inf) raises
+    ValueError. Bools count as numbers (0/1)."""
+    if isinstance(value, str) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{what}: need a number, got {_short(value)}")
+    try:
+        x = float(value)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{what}: need a number, got {_short(value)}") from None
+    if not math.isfinite(x):
+        raise ValueError(f"{what}: {x} is not a finite number")
+    return x
+
+
+def _seq(v, n: int, what: str) -> list:
+    """``v`` as a list of ``n`` items (a list, tuple or 1-D array), else ValueError."""
+    if ((isinstance(v, np.ndarray) and v.ndim == 1) or isinstance(v, list | tuple)) \
+            and len(v) == n:
+        return list(v)
+    raise ValueError(f"{what}: need {n} numbers, got {_short(v)}")
+
+
+def _finite3(v, what: str = "target") -> np.ndarray:
+    return np.array([_real(x, f"{what} {c}") for x, c in zip(_seq(v, 3, what), "xyz",
+                                                                 strict=True)])
 
 
 def _clamp(value: float, lo: float, hi: float, what: str) -> float:
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{what}: {value} is not a finite number")
-    return min(max(value, lo), hi)
+    return min(max(_real(value, what), lo), hi)
+
+
+def _choice(value, choices, what: str) -> str:
+    """``value`` if it is one of ``choices`` (strings); otherwise ValueError."""
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{what} must be one of {list(choices)}, got {_short(value)}")
+    return value
+
+
+def _in_tasks_dir(path: Path) -> bool:
+    """Whether ``path``, with every symlink followed, is a file directly in tasks/."""
+    try:
+        real = path.resolve(strict=True)
+    except (OSError, RuntimeError):
+        return False
+    return real.parent == TASKS_DIR.resolve() and real.is_file()
 
 
 def task_files(extra: Path | None = None) -> list[str]:
     """The task files the GUI offers: tasks/*.yaml (plus the --tasks file, if elsewhere)."""
-    names = sorted(p.name for p in TASKS_DIR.glob("*.yaml"))
+    names = sorted(p.name for p in TASKS_DIR.glob("*.yaml") if _in_tasks_dir(p))
     if extra is not None and extra.resolve().parent != TASKS_DIR.resolve():
         names.append(str(extra.resolve()))
     return names
@@ -150,6 +190,9 @@ class Stats:
     rtf: deque = field(default_factory=lambda: deque(maxlen=2000))  # (wall, sim t)
     frames: deque = field(default_factory=lambda: deque(maxlen=60))  # render wall times
     dropped_ticks: int = 0
+    ticks: int = 0  # control ticks run by the control thread, since start
+    tick_errors: int = 0  # ticks that raised (the control thread carries on)
+    last_tick_error: str = ""
 
 
 class Demo:
@@ -165,6 +208,9 @@ class Demo:
     def __init__(self, tasks: str | Path = DEFAULT_TASKS, host: str = "127.0.0.1",
                  port: int = 8080, start: bool = True, render: bool = True) -> None:
         self.lock = threading.RLock()
+        # held while the scene or the GUI's robot parts are rebuilt or posed (the ui thread
+        # and GUI callbacks), never inside ``lock``: a load cannot remove a node mid-update
+        self.scene_lock = threading.RLock()
         self.stop_event = threading.Event()
         self.stats = Stats()
         self._quiet = threading.local()  # set while the server itself assigns GUI values
@@ -209,10 +255,19 @@ class Demo:
     # ================================================================== systems
 
     def _resolve_file(self, name: str) -> Path:
-        if name not in self.files:
-            raise ValueError(f"unknown task file {name!r}; choose one of {self.files}")
+        """The path of a task file the GUI offers. Anything else is refused: a name not in
+        the list (``../robots/x.yaml``, ``/etc/passwd``), and a listed tasks/ file that has
+        since become a symlink out of tasks/ (or vanished)."""
+        name = _choice(name, self.files, "task file")
         p = Path(name)
-        return p if p.is_absolute() else TASKS_DIR / name
+        if p.is_absolute():  # the --tasks file given on the command line
+            if not p.resolve().is_file():
+                raise ValueError(f"task file {name} is gone")
+            return p
+        p = TASKS_DIR / name
+        if not _in_tasks_dir(p):
+            raise ValueError(f"task file {name} is not a file in tasks/ (a symlink out?)")
+        return p
 
     def _overrides(self, path: Path, perception: str | None) -> list[str]:
         if perception is None:
@@ -352,8 +407,7 @@ class Demo:
     # ================================================================== setters (GUI → loop)
 
     def set_mode(self, mode: str) -> None:
-        if mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        mode = _choice(mode, MODES, "mode")
         with self.lock:
             s = self.system
             s.controller = make_controller(self.cfg.controller, s.model, s.tasks, self.cfg.robot,
@@ -362,14 +416,14 @@ class Demo:
         self._sync_gui()
 
     def set_compare(self, mode: str) -> None:
-        if mode != COMPARE_OFF and mode not in MODES:
-            raise ValueError(f"compare must be off or one of {MODES}, got {mode!r}")
+        mode = _choice(mode, (COMPARE_OFF, *MODES), "compare")
         with self.lock:
             self.compare_mode = mode
             self.compare = None
             if mode != COMPARE_OFF:
                 self._build_compare(mode)
-        self._sync_compare_head()
+        with self.scene_lock:
+            self._sync_compare_head()
         self._sync_gui()
 
     def set_nodding(self, mode: str | None = None, amplitude_rad: float | None = None,
@@ -377,15 +431,21 @@ class Demo:
         with self.lock:
             nod = self.system.tasks.nodding
             if mode is not None:
-                if mode not in NODDING_MODES:
-                    raise ValueError(f"nodding mode must be one of {NODDING_MODES}, got {mode!r}")
-                nod.mode = mode
+                nod.mode = _choice(mode, NODDING_MODES, "nodding mode")
             if amplitude_rad is not None:
-                nod.amplitude_rad = _clamp(amplitude_rad, 0.0, self.nod_amplitude_max,
-                                           "nodding amplitude")
+                nod.amplitude_rad = self._clamped(amplitude_rad, 0.0, self.nod_amplitude_max,
+                                                  "nodding amplitude")
             if frequency_hz is not None:
-                nod.frequency_hz = _clamp(frequency_hz, 0.0, NOD_FREQ_MAX_HZ, "nodding frequency")
+                nod.frequency_hz = self._clamped(frequency_hz, 0.0, NOD_FREQ_MAX_HZ,
+                                                 "nodding frequency")
         self._sync_gui()
+
+    def _clamped(self, value, lo: float, hi: float, what: str) -> float:
+        """:func:`_clamp`, and say so on the message line when the value was out of range."""
+        x = _clamp(value, lo, hi, what)
+        if x != float(value):
+            self.message = f"{what}: {float(value):g} clamped to [{lo:g}, {hi:g}]"
+        return x
 
     @property
     def nod_amplitude_max(self) -> float:
@@ -400,11 +460,10 @@ class Demo:
     def set_teleop(self, velocities) -> None:
         with self.lock:
             tel = self.system.tasks.teleop
-            v = np.asarray(velocities, dtype=float).reshape(-1)
-            if v.shape != (len(tel.joints),):
-                raise ValueError(f"teleop needs {len(tel.joints)} velocities, got {v.shape[0]}")
-            v = np.array([_clamp(x, -self.teleop_limit(j), self.teleop_limit(j),
-                                 f"teleop {j}") for x, j in zip(v, tel.joints, strict=True)])
+            v = _seq(velocities, len(tel.joints), "teleop velocities")
+            v = np.array([self._clamped(x, -self.teleop_limit(j), self.teleop_limit(j),
+                                        f"teleop {j}")
+                          for x, j in zip(v, tel.joints, strict=True)])
             tel.set_velocity(v)
         self._sync_gui()
 
@@ -412,12 +471,14 @@ class Demo:
         if (task, attr) not in TUNABLE:
             raise ValueError(f"{task}.{attr} is not tunable; tunable: {sorted(TUNABLE)}")
         rng = TUNABLE[(task, attr)]
+        if rng is None:
+            if not isinstance(value, bool | np.bool_):
+                raise ValueError(f"{task}.{attr}: need true or false, got {_short(value)}")
+            value = bool(value)
+        else:
+            value = self._clamped(value, rng[0], rng[1], f"{task}.{attr}")
         with self.lock:
-            obj = getattr(self.system.tasks, task)
-            if rng is None:
-                setattr(obj, attr, bool(value))
-            else:
-                setattr(obj, attr, _clamp(value, rng[0], rng[1], f"{task}.{attr}"))
+            setattr(getattr(self.system.tasks, task), attr, value)
             if (task, attr) == ("gaze", "weight"):
                 # placo reads the gaze weight when it is built: rebuild the controllers
                 self.set_mode(self.mode)
@@ -428,7 +489,11 @@ class Demo:
     def set_target(self, position) -> np.ndarray:
         """Put the (static) target at ``position`` [m], clamped to the workspace; stops a
         playing experiment. Returns the position used."""
-        p = np.clip(_finite3(position), WORKSPACE[:, 0], WORKSPACE[:, 1])
+        raw = _finite3(position)
+        p = np.clip(raw, WORKSPACE[:, 0], WORKSPACE[:, 1])
+        if not np.array_equal(p, raw):
+            self.message = (f"target {tuple(round(float(x), 3) for x in raw)} clamped to the "
+                            f"workspace {WORKSPACE_TEXT}")
         with self.lock:
             sc = self.system.scenario
             sc.kind = "static"
@@ -447,9 +512,7 @@ class Demo:
 
     def play(self, name: str) -> None:
         """Play one of the paper's experiments: its task file with its own target motion."""
-        if name not in EXPERIMENTS.values():
-            raise ValueError(f"unknown experiment {name!r}; choose one of "
-                             f"{list(EXPERIMENTS.values())}")
+        _choice(name, tuple(EXPERIMENTS.values()), "experiment")
         self._load_and_report(TASKS_DIR / name, play=True)
 
     def reset(self) -> None:
@@ -458,19 +521,19 @@ class Demo:
 
     def set_perception(self, mode: str) -> None:
         """Restart the current file with another perception mode (a new Perception is built)."""
-        if mode not in PERCEPTION_MODES:
-            raise ValueError(f"perception must be one of {PERCEPTION_MODES}, got {mode!r}")
+        _choice(mode, PERCEPTION_MODES, "perception")
         self._load_and_report(self.tasks_path, play=self.playing is not None, perception=mode)
 
     def _load_and_report(self, path: Path, play: bool, perception: str | None = None) -> None:
-        try:
-            self._load(path, play, perception)
-        except (QpGazeError, ValueError) as exc:
-            self.message = f"could not load {path.name}: {exc}"
-            self._sync_gui()
-            raise
-        self.message = f"loaded {path.name}" + (" (playing its scenario)" if play else "")
-        self._rebuild_robot_views()
+        with self.scene_lock:  # the ui thread waits: no pose of a half-replaced robot
+            try:
+                self._load(path, play, perception)
+            except (QpGazeError, ValueError) as exc:
+                self.message = f"could not load {path.name}: {exc}"
+                self._sync_gui()
+                raise
+            self.message = f"loaded {path.name}" + (" (playing its scenario)" if play else "")
+            self._rebuild_robot_views()
         self._sync_gui()
 
     # ================================================================== scene
@@ -489,9 +552,9 @@ class Demo:
 
         @self.gizmo.on_update
         def _(event) -> None:
-            if event.client is None:
+            if event.client is None:  # a late update from a client that has gone: ignore
                 return
-            self.drag_target(event.target.position)
+            self._gui_call(self.drag_target, event.target.position)
 
         self.links = sc.add_line_segments(
             "/virtual_links", points=np.zeros((2, 2, 3)), colors=(0, 200, 0), thickness=0.004)
@@ -728,14 +791,20 @@ class Demo:
         self._rebuild_robot_gui()
 
     def _gui_call(self, fn, *args) -> None:
-        """Run a setter for a GUI event; errors go to the message line, not a traceback."""
+        """Run a setter for a GUI event (on viser's thread pool). A refused value goes to the
+        message line and the GUI shows the loop's actual settings again; nothing raises into
+        viser, and nothing reaches the loop unless the setter accepted it."""
         if getattr(self._quiet, "on", False):
             return
         try:
             fn(*args)
-        except (QpGazeError, ValueError) as exc:
-            self.message = f"rejected: {exc}"
-            self._sync_gui()
+        except Exception as exc:  # any bad input is refused, not raised
+            known = isinstance(exc, QpGazeError | ValueError)
+            self.message = f"rejected: {'' if known else type(exc).__name__ + ': '}{exc}"
+            try:
+                self._sync_gui()
+            except Exception as exc2:
+                print(f"qp_gaze demo: could not restore the GUI: {exc2!r}", file=sys.stderr)
 
     def _wire_gui(self) -> None:
         self.mode_dd.on_update(lambda _e: self._gui_call(self.set_mode, self.mode_dd.value))
@@ -749,11 +818,13 @@ class Demo:
         self.reset_button.on_click(lambda _e: self._gui_call(self.reset))
         self.target_in.on_update(
             lambda _e: self._gui_call(self.set_target, self.target_in.value))
-        self.nod_dd.on_update(lambda _e: self._gui_call(self.set_nodding, self.nod_dd.value))
-        self.nod_amp.on_update(
-            lambda _e: self._gui_call(self.set_nodding, None, self.nod_amp.value))
-        self.nod_freq.on_update(
-            lambda _e: self._gui_call(self.set_nodding, None, None, self.nod_freq.value))
+        # set_nodding reads None as "leave it": a None from the GUI must not mean that
+        self.nod_dd.on_update(lambda _e: self._gui_call(lambda v: self.set_nodding(
+            mode=_choice(v, NODDING_MODES, "nodding mode")), self.nod_dd.value))
+        self.nod_amp.on_update(lambda _e: self._gui_call(lambda v: self.set_nodding(
+            amplitude_rad=_real(v, "nodding amplitude")), self.nod_amp.value))
+        self.nod_freq.on_update(lambda _e: self._gui_call(lambda v: self.set_nodding(
+            frequency_hz=_real(v, "nodding frequency")), self.nod_freq.value))
         for (task, attr), h in self.param_in.items():
             h.on_update(lambda _e, t=task, a=attr, h=h: self._gui_call(
                 self.set_param, t, a, h.value))
@@ -762,6 +833,10 @@ class Demo:
         """Assign a GUI value from the server without re-entering the setters."""
         self._quiet.on = True
         try:
+            if type(handle.value) is not type(value):
+                # not reachable from a client (viser casts what they send to the handle's
+                # type), but repair it anyway: viser's setter casts to the current type
+                handle._impl.value = value
             if handle.value != value:
                 handle.value = value
         finally:
@@ -769,7 +844,16 @@ class Demo:
 
     def _sync_target(self, p: np.ndarray, quiet_gizmo: bool = False) -> None:
         self._assign(self.target_in, tuple(round(float(x), 3) for x in p))
-        if not np.allclose(self.gizmo.position, p, atol=1e-6):
+        try:  # a refused drag may have left anything in the gizmo (NaN, 2 numbers, text)
+            g = np.asarray(self.gizmo.position)
+            same = g.shape == (3,) and bool(np.allclose(g.astype(float), p, atol=1e-6))
+        except (TypeError, ValueError):
+            same = False
+        if not same:
+            if g.shape != (3,) or g.dtype.kind != "f":
+                # viser keeps the array a client sent (np.array(message.position)) and writes
+                # into it in place: a wrong length or text would make every assignment fail
+                self.gizmo._impl.position = np.full(3, np.nan)
             self.gizmo.position = p  # a server-side assignment fires no gizmo callback
 
     def _sync_gui(self) -> None:
@@ -817,6 +901,8 @@ class Demo:
                      f"max error {snap.compare_err:.1f} px")
         if st.dropped_ticks:
             text += f"  \n{st.dropped_ticks} late ticks dropped (machine too slow)"
+        if st.tick_errors:
+            text += f"  \n{st.tick_errors} ticks failed, last: {st.last_tick_error}"
         return text
 
     def real_time_factor(self) -> float:
@@ -910,7 +996,15 @@ class Demo:
         while not self.stop_event.is_set():
             while self._retired:
                 self._retired.pop().close()
-            self.tick()
+            try:
+                self.tick()
+            except Exception as exc:  # count it, keep the loop and the page up
+                self.stats.tick_errors += 1
+                self.stats.last_tick_error = f"{type(exc).__name__}: {exc}"
+                if self.stats.tick_errors in (1, 10, 100) or self.stats.tick_errors % 1000 == 0:
+                    print(f"qp_gaze demo: tick failed ({self.stats.tick_errors}): "
+                          f"{self.stats.last_tick_error}", file=sys.stderr)
+            self.stats.ticks += 1
             now = time.perf_counter()
             with self.lock:
                 self.stats.rtf.append((now, self.loop.t))
@@ -926,9 +1020,17 @@ class Demo:
     def _ui_thread(self) -> None:
         i = 0
         period = 1.0 / UI_HZ
+        errors = 0
         while not self.stop_event.wait(period):
-            self.update_scene()
-            self.update_gui(plots=i % PLOT_EVERY == 0)
+            try:
+                with self.scene_lock:
+                    self.update_scene()
+                    self.update_gui(plots=i % PLOT_EVERY == 0)
+            except Exception as exc:  # a page that stops updating is worse: say it, go on
+                errors += 1
+                if errors in (1, 10, 100) or errors % 1000 == 0:
+                    print(f"qp_gaze demo: ui update failed ({errors}): "
+                          f"{type(exc).__name__}: {exc}", file=sys.stderr)
             i += 1
 
     def render_layout(self) -> list[list[str]]:
