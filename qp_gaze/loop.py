@@ -73,7 +73,9 @@ class Loop:
         self.s = system
         self.keep_log = keep_log
         self.stats = LoopStats()
-        self._last_target = (np.zeros(3), np.zeros(3))
+        # Before any finite estimate, "the last one" is the point the eyes look at in the rest
+        # pose, so a NaN from the start keeps the head at rest.
+        self._last_target = (system.perception.rest_point.copy(), np.zeros(3))
         self.dt = 1.0 / system.cfg.controller.rate_hz
         self.q = system.q0.copy()
         self.k = 0
