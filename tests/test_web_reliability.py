@@ -23,24 +23,13 @@ import pytest
 from viser._gui_handles import GuiEvent
 from viser._scene_handles import TransformControlsEvent
 
+from tests.browser import ARGS, CHROMIUM, wait_for
 from web import app as web_app
 
-CHROMIUM = Path("/usr/bin/chromium")
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-        "--disable-component-update", "--no-first-run"]
 needs_chromium = pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium is missing")
 SOAK_S = float(os.environ.get("QP_GAZE_SOAK_S", "60"))
 N_CLIENTS = 5
 
-
-def wait_for(cond, timeout: float = 30.0, what: str = "condition"):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 @pytest.fixture(scope="module")
