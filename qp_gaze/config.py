@@ -16,6 +16,7 @@ Validation errors name the file, the dotted key path and what is allowed (:class
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args
 
@@ -469,7 +470,11 @@ def _format_validation(
         if loc and loc[0] == "robot" and file != origins.get("robot_inline"):
             key = ".".join(loc[1:]) or "robot"  # the key inside the robot file
     kind = err["type"]
-    msg = err["msg"]
+    msg = err["msg"].removeprefix("Value error, ")
+    if kind == "value_error" and not loc:
+        # a cross-section check: its message starts with the key it is about
+        m = re.match(r"([a-z_]+(?:\.[a-z_]+)+)", msg)
+        key = m.group(1) if m else key
     if kind == "extra_forbidden":
         msg = "unknown key"
         parent = _schema_at(Config, loc[:-1])
@@ -477,7 +482,7 @@ def _format_validation(
             msg += f"; allowed here: {', '.join(sorted(parent.model_fields))}"
     elif kind == "missing":
         msg = "missing key (every setting must be given; see tasks/default.yaml)"
-    elif "input" in err and kind not in ("model_type", "dict_type"):
+    elif "input" in err and not isinstance(err["input"], (dict, list)):
         msg += f" (got {err['input']!r})"
     more = len(exc.errors()) - 1
     return ConfigError(file, key, msg + (f" [and {more} more problem(s)]" if more else ""))

@@ -105,8 +105,9 @@ class PinvController(Controller):
         if lam2 != 0.0:
             M = M + lam2 * np.eye(m)
         X, info = lapack.dgesv(M, JWi)[2:]
-        if info != 0:  # singular M (only without damping): the reference path raises too
-            return self._solve_reference(state)
+        if info != 0:  # singular M (possible only without damping): hold still, say why
+            return ControlResult(np.zeros(self.model.nq),
+                                 "fallback: singular gaze Jacobian (no damping); holding")
         Jp = X.T
         sel = self.tasks.secondary_select(self.model, state)
         if sel:
@@ -119,7 +120,8 @@ class PinvController(Controller):
             if ratio > 1.0:
                 qdot = qdot / ratio
         if not all_finite(qdot):
-            return ControlResult(np.zeros(self.model.nq), "non-finite pseudoinverse; holding")
+            return ControlResult(np.zeros(self.model.nq),
+                                 "fallback: non-finite pseudoinverse; holding")
         return ControlResult(qdot, "solved")
 
     def _solve_reference(self, state: TickState) -> ControlResult:

@@ -154,7 +154,7 @@ class QpController(Controller):
     def _solve(self, state: TickState) -> ControlResult:
         if self.priority == "soft":
             return self._solve_soft(state)
-        return self._solve_reference(state)
+        return self._solve_strict(state)
 
     def _solve_soft(self, state: TickState) -> ControlResult:
         lb, ub = self._bounds(state.q)
@@ -185,29 +185,23 @@ class QpController(Controller):
         what = exc if isinstance(exc, NoSolutionFound) else f"{type(exc).__name__}: {exc}"
         return ControlResult(np.clip(qdot, lb, ub), f"fallback: {what}")
 
-    def _solve_reference(self, state: TickState) -> ControlResult:
-        """The straightforward implementation, the strict one's path (the fast soft path gives
-        the same q̇)."""
+    def _solve_strict(self, state: TickState) -> ControlResult:
+        """Two stages (see the module docstring), on the plain rows (not the fast soft path)."""
         q = state.q
         lb, ub = self.velocity_bounds(q)
         gaze = self.tasks.gaze.rows(self.model, state)
         secondary = self.tasks.secondary_rows(self.model, state)
         try:
-            if self.priority == "soft":
-                H, g = _normal_equations([gaze, *secondary], self.model.nq)
-                qdot = self._stage1.solve(H + self.damping * self._reg, g, lb, ub)
-                iters = self._stage1.iterations
-            else:
-                d, qdot1, iters = self._gaze_optimum(gaze, lb, ub)
-                try:
-                    qdot = self._secondary_in_nullspace(gaze.A, d, secondary, lb, ub)
-                    iters += self._stage2.iterations if self._stage2 else 0
-                except Exception:
-                    # When bounds pin the gaze optimum, stage 2's feasible set is a thin face
-                    # that a first-order solver may not converge on; q̇₁ is gaze-optimal and
-                    # safe, so the secondary tasks just sit this tick out.
-                    self.stage2_skipped += 1
-                    qdot = qdot1
+            d, qdot1, iters = self._gaze_optimum(gaze, lb, ub)
+            try:
+                qdot = self._secondary_in_nullspace(gaze.A, d, secondary, lb, ub)
+                iters += self._stage2.iterations if self._stage2 else 0
+            except Exception:
+                # When bounds pin the gaze optimum, stage 2's feasible set is a thin face that
+                # a first-order solver may not converge on; q̇₁ is gaze-optimal and safe, so
+                # the secondary tasks just sit this tick out.
+                self.stage2_skipped += 1
+                qdot = qdot1
             if not np.all(np.isfinite(qdot)):
                 raise NoSolutionFound(self.solver, "non-finite solution")
         except Exception as exc:  # any solver fault (status, exception): send the safe command

@@ -1,3 +1,3 @@
-# expect: - | perception.rate_hz (500.0) must not exceed controller.rate_hz
+# expect: perception.rate_hz | must not exceed controller.rate_hz
 base: ../../tasks/default.yaml
 perception: {rate_hz: 500}

@@ -1,3 +1,3 @@
-# expect: - | run.settle_s (9.0) must be below run.duration_s
+# expect: run.settle_s | must be below run.duration_s
 base: ../../tasks/default.yaml
 run: {settle_s: 9, duration_s: 5}
