@@ -146,9 +146,14 @@ class Loop:
         self.k += 1
 
     def _beyond_limits(self, qdot: np.ndarray) -> int:
+        """Entries of q + q̇·dt beyond a limit by more than VIOLATION_TOL — or, for a joint
+        already beyond one (a servo overshoot, a disturbance), any further out than it is:
+        pulling it back at the speed limit is not a violation."""
         m = self.s.model
         cmd = self.q + qdot * self.dt
-        return int(np.sum((cmd < m.lower - VIOLATION_TOL) | (cmd > m.upper + VIOLATION_TOL)))
+        excess_cmd = np.maximum(m.lower - cmd, cmd - m.upper)
+        excess_q = np.maximum(np.maximum(m.lower - self.q, self.q - m.upper), 0.0)
+        return int(np.sum(excess_cmd > excess_q + VIOLATION_TOL))
 
     def _place_occluder(self, r: np.ndarray, t: float) -> None:
         """During the scenario's occlusion window, stand the occluder halfway between the wide

@@ -48,3 +48,15 @@ def test_safety_layer_clips_a_controller_that_ignores_the_limits():
     assert loop.stats.sent_beyond_limits == 0  # … and was never let
     i = s.model.index("head_pitch")
     assert np.max(np.abs(np.asarray(loop.log.q)[:, i])) <= 0.05 + 1e-12
+
+
+def test_a_joint_beyond_its_limit_is_pulled_back_and_that_is_no_violation():
+    s = make_system(overrides=list(KINEMATIC), mode="qp")
+    loop = Loop(s)
+    i = s.model.index("neck_pitch")
+    loop.q[i] = s.model.upper[i] + 0.05  # e.g. a servo overshoot
+    lb, ub = s.controller.velocity_bounds(loop.q)
+    assert loop._beyond_limits(np.clip(np.zeros(s.model.nq), lb, ub)) == 0
+    away = np.zeros(s.model.nq)
+    away[i] = 0.1  # further out
+    assert loop._beyond_limits(away) == 1
