@@ -61,6 +61,7 @@ class LoopStats:
     fallbacks: int = 0  # ticks the controller sent its safe fallback
     lost_ticks: int = 0  # ticks spent returning to rest (target lost)
     max_overshoot: float = 0.0  # largest measured q beyond a limit [rad or m]
+    fallback_reasons: dict[str, int] = field(default_factory=dict)  # status → ticks
 
 
 class Loop:
@@ -117,7 +118,10 @@ class Loop:
         if not np.all(np.isfinite(qdot)):
             self.stats.nonfinite_commands += 1
             qdot = np.zeros(m.nq)
-        self.stats.fallbacks += res.status.startswith("fallback")
+        if res.status.startswith("fallback"):
+            self.stats.fallbacks += 1
+            reasons = self.stats.fallback_reasons
+            reasons[res.status] = reasons.get(res.status, 0) + 1
         violations = self._beyond_limits(qdot)
         self.stats.limit_violations += violations
         # Safety layer, whatever the controller: never send a joint past its position or

@@ -106,6 +106,7 @@ def soak_one(mode: str, sim_s: float, seed: int = 0, hop_s: float = 2.0,
         "limit_violations": st.sent_beyond_limits,
         "max_measured_overshoot_rad": st.max_overshoot,
         "solver_fallbacks": st.fallbacks,
+        "fallback_reasons": st.fallback_reasons,
         "lost_ticks": st.lost_ticks,
         "memory_growth_mb": rss_mb() - rss_warm,
     }
