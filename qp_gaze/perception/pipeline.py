@@ -43,12 +43,15 @@ from qp_gaze.config import PerceptionConfig
 from qp_gaze.errors import ConfigError
 from qp_gaze.model import HeadModel
 from qp_gaze.perception.filter import TargetFilter
-from qp_gaze.perception.segment import segment
+from qp_gaze.perception.segment import Blob, segment
 from qp_gaze.perception.triangulate import triangulate
 
 Mode = Literal["truth", "projected", "rendered"]
 Status = Literal["seen", "held", "predicted", "lost", "truth"]
 _NAN2 = np.full((2, 2), np.nan)
+
+
+ROI_MIN_PX = 40  # half-size of the smallest tracking window [px]
 
 
 @dataclass(frozen=True)
@@ -169,6 +172,7 @@ class Perception:
         self._hold = (self.rest_point.copy(), np.zeros(3))
         self._truth: tuple[float, np.ndarray, np.ndarray] | None = None
         self._uv = _NAN2[: len(self.cameras)].copy()
+        self._last_bbox: list[tuple[int, int, int, int] | None] = [None, None]
         self._residual = float("nan")
         self.last_observation: Observation | None = None
 
@@ -272,12 +276,36 @@ class Perception:
         uv = _NAN2.copy()
         counts = [0, 0]
         for i, (name, cam) in enumerate(zip(self.cameras, self.intrinsics, strict=True)):
-            image = sim.render(name, cam.width, cam.height)
-            blob = segment(image, self.hsv_low, self.hsv_high, self.min_blob_px)
+            image = sim.render(name, cam.width, cam.height, skybox=False)
+            blob = self._segment_tracked(i, image)
+            self._last_bbox[i] = blob.bbox if blob is not None else None
             if blob is not None:
                 uv[i] = blob.uv
                 counts[i] = blob.pixel_count
         return uv, tuple(counts)
+
+    def _segment_tracked(self, i: int, image: np.ndarray) -> Blob | None:
+        """Segment inside a window around last frame's blob (4× its size, ≥ ROI_MIN_PX); the
+        whole image when there was none or the blob touches the window's border (it may be cut
+        or the target may have moved out of it)."""
+        box = self._last_bbox[i]
+        if box is not None:
+            c0, r0, c1, r1 = box
+            half = max(ROI_MIN_PX, 2 * max(c1 - c0 + 1, r1 - r0 + 1))
+            cu, cv = (c0 + c1) // 2, (r0 + r1) // 2
+            h, w = image.shape[:2]
+            x0, y0 = max(cu - half, 0), max(cv - half, 0)
+            x1, y1 = min(cu + half + 1, w), min(cv + half + 1, h)
+            blob = segment(image[y0:y1, x0:x1], self.hsv_low, self.hsv_high, self.min_blob_px)
+            if blob is not None:
+                b0, b1, b2, b3 = blob.bbox
+                inner = ((b0 > 0 or x0 == 0) and (b1 > 0 or y0 == 0)
+                         and (b2 < x1 - x0 - 1 or x1 == w) and (b3 < y1 - y0 - 1 or y1 == h))
+                if inner:
+                    return Blob(uv=blob.uv + np.array([x0, y0], float),
+                                pixel_count=blob.pixel_count,
+                                bbox=(b0 + x0, b1 + y0, b2 + x0, b3 + y0))
+        return segment(image, self.hsv_low, self.hsv_high, self.min_blob_px)
 
     # ------------------------------------------------------------------ control-rate readout
 

@@ -269,9 +269,11 @@ class MujocoSim:
         R = self.data.cam_xmat[cam].reshape(3, 3) @ FLIP
         return R, self.data.cam_xpos[cam].copy()
 
-    def render(self, camera: str, width: int = 640, height: int = 480) -> np.ndarray:
+    def render(self, camera: str, width: int = 640, height: int = 480,
+               skybox: bool = True) -> np.ndarray:
         """RGB image (height × width × 3, uint8) of camera ``camera``: no shadows, no
-        reflections, no multisampling."""
+        reflections, no multisampling; ``skybox=False`` (perception) leaves the sky flat, which
+        saves a third of the time on a software renderer."""
         self._sync()
         key = (int(width), int(height))
         renderer = self._renderers.get(key)
@@ -285,6 +287,7 @@ class MujocoSim:
             flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
             flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
             self._renderers[key] = renderer
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = int(skybox)
         renderer.update_scene(self.data, camera=camera)
         return renderer.render()
 
