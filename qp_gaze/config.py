@@ -329,10 +329,17 @@ class Config(_Strict):
                 f"perception.rate_hz ({self.perception.rate_hz}) must not exceed "
                 f"controller.rate_hz ({self.controller.rate_hz}): frames are taken at ticks"
             )
-        if self.run.settle_s >= self.run.duration_s:
+        if self.sim.kind == "mujoco":
+            k = self.sim.physics_hz / self.controller.rate_hz
+            if abs(k - round(k)) > 1e-9 * k:
+                raise ValueError(
+                    f"sim.physics_hz ({self.sim.physics_hz}) must be a whole multiple of "
+                    f"controller.rate_hz ({self.controller.rate_hz}): each control tick is a "
+                    "whole number of physics steps")
+        if self.run.settle_s > self.run.duration_s - 1.0 / self.controller.rate_hz:
             raise ValueError(
                 f"run.settle_s ({self.run.settle_s}) must be below run.duration_s "
-                f"({self.run.duration_s})"
+                f"({self.run.duration_s}) by at least one control tick"
             )
         return self
 

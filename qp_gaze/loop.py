@@ -14,6 +14,7 @@ the state at t and the command sent at t.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -144,7 +145,8 @@ class Loop:
         nod = s.tasks.nodding
         if nod.mode == "disturbance":
             i = self._nod_index
-            head_qdot[i] = nod.velocity(self.q[i], t)
+            # the disturbance obeys the same safety layer (it drives a real joint)
+            head_qdot[i] = min(max(nod.velocity(self.q[i], t), lb[i]), ub[i])
         self.q[:n] = s.sim.step(head_qdot, self.dt)
         self.q[n:] = np.clip(self.q[n:] + qdot[n:] * self.dt, m.lower[n:], m.upper[n:])
         self.k += 1
@@ -174,14 +176,17 @@ class Loop:
             sim.set_occluder(None)
 
     def _return_to_rest(self) -> ControlResult:
-        """Target lost: every head joint back to rest at the posture gain, inside the bounds."""
+        """Target lost: every head joint back to rest at the posture gain (1/s if the posture
+        gain is 0), inside the bounds."""
+        start = time.perf_counter()
         s, m, n = self.s, self.s.model, self.s.model.n_joints
         qdot = np.zeros(m.nq)
         gain = s.tasks.posture.gain or 1.0
         qdot[:n] = gain * (m.rest[:n] - self.q[:n])
         lb, ub = s.controller.velocity_bounds(self.q)
         m.update(self.q)
-        return ControlResult(np.clip(qdot, lb, ub), "lost: returning to rest")
+        return ControlResult(np.clip(qdot, lb, ub), "lost: returning to rest", 0,
+                             time.perf_counter() - start)
 
     def _ground_truth_pixels(self, r: np.ndarray) -> np.ndarray:
         """The target's pixel in every camera, from the *simulated* head: MuJoCo's own camera

@@ -47,7 +47,7 @@ def summarise(log: RunLog, model: HeadModel, settle_s: float, extra: dict[str, A
         }
     out["pixel_error"] = pix
     tip = a["tip_error_m"][ss]
-    out["gaze_error_m"] = {"max": _f(np.max(tip)), "rms": _f(np.sqrt(np.mean(tip**2)))}
+    out["gaze_error_m"] = _max_rms(tip)
     n = model.n_joints
     q = a["q"][:, :n]
     margin = np.minimum(q - model.lower[:n], model.upper[:n] - q)
@@ -61,7 +61,7 @@ def summarise(log: RunLog, model: HeadModel, settle_s: float, extra: dict[str, A
         counts[status] = counts.get(status, 0) + 1
     out["perception_ticks"] = counts
     est_err = np.linalg.norm(a["r_est"] - a["r"], axis=1)[ss]
-    out["estimate_error_m"] = {"max": _f(np.max(est_err)), "rms": _f(np.sqrt(np.mean(est_err**2)))}
+    out["estimate_error_m"] = _max_rms(est_err)
     out["solver_failures"] = len(failures)
     if failures:
         out["first_failure"] = failures[0]
@@ -90,8 +90,11 @@ def reacquisitions(log: RunLog, model: HeadModel) -> list[dict[str, Any]]:
     ok = np.all(err < CENTRED_PX, axis=1)  # NaN (not in the image) counts as not centred
     out = []
     lost_since = None
+    ever_seen = False
     for k, status in enumerate(log.perception):
-        if status in ("held", "predicted", "lost") and lost_since is None:
+        if status == "seen" and lost_since is None:
+            ever_seen = True
+        if status in ("held", "predicted", "lost") and lost_since is None and ever_seen:
             lost_since = t[k]
         elif status == "seen" and lost_since is not None:
             later = np.flatnonzero(ok[k:])
@@ -114,6 +117,13 @@ def _segments(log: RunLog, model: HeadModel, ss: np.ndarray, a: dict[str, np.nda
             row[cam] = {"u_px": _f(a["uv"][last, c, 0]), "v_px": _f(a["uv"][last, c, 1])}
         segs.append(row)
     return segs
+
+
+def _max_rms(v: np.ndarray) -> dict[str, float | None]:
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"max": None, "rms": None}
+    return {"max": _f(np.max(v)), "rms": _f(np.sqrt(np.mean(v**2)))}
 
 
 def _f(x: float) -> float | None:

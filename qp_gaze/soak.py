@@ -3,8 +3,9 @@
 Each controller (qp, pinv, placo) runs the MuJoCo closed loop with nodding as a secondary task,
 projected wide-stereo perception with pixel noise, and a seeded random target that hops every
 ``hop_s`` seconds: mostly to reachable points in front (0.3–4 m), and also behind the head,
-inside it (< 5 cm from an eye), 100 m away, or 2 m in one tick. It reports NaNs (must be 0),
-commands beyond a limit by > 1e-9 (must be 0), the largest measured overshoot, solver fallbacks
+inside it (Gaussian, σ 3 cm, around the eyes' midpoint), 100 m away, or 2 m in one tick. It
+reports NaNs (must be 0), commands sent beyond a limit by > 1e-9 (must be 0), those the
+controller asked beyond one, the largest measured overshoot, solver fallbacks
 and the growth of the process's memory after warm-up (must stay < 10 MB). The loop keeps only
 counters (no log), so memory is constant by construction unless something leaks.
 """
@@ -76,7 +77,7 @@ def soak_one(mode: str, sim_s: float, seed: int = 0, hop_s: float = 2.0,
     cfg = load_config(TASKS / "nodding.yaml", [
         "sim.kind=mujoco", "perception.mode=projected", f"perception.pixel_noise_px={noise_px}",
         "tasks.nodding.mode=secondary", "tasks.joint_limits.enabled=true",
-        f"run.duration_s={sim_s}", f"run.seed={seed}"])
+        f"run.duration_s={sim_s}", "run.settle_s=0", f"run.seed={seed}"])
     system = build(cfg, mode=mode)
     m = system.model
     m.update(system.q0)
@@ -103,7 +104,7 @@ def soak_one(mode: str, sim_s: float, seed: int = 0, hop_s: float = 2.0,
         "nan": st.nonfinite_commands + nan_q,
         "nonfinite_estimates": st.nonfinite_estimates,
         "asked_beyond_limits": st.limit_violations,
-        "limit_violations": st.sent_beyond_limits,
+        "sent_beyond_limits": st.sent_beyond_limits,
         "max_measured_overshoot_rad": st.max_overshoot,
         "solver_fallbacks": st.fallbacks,
         "fallback_reasons": st.fallback_reasons,
@@ -127,14 +128,14 @@ def main(argv: list[str] | None = None) -> int:
         r = soak_one(mode, args.hours * 3600.0, seed=args.seed)
         results.append(r)
         print(json.dumps(r), flush=True)
-    ok = all(r["nan"] == 0 and r["limit_violations"] == 0 and r["memory_growth_mb"] < 10
+    ok = all(r["nan"] == 0 and r["sent_beyond_limits"] == 0 and r["memory_growth_mb"] < 10
              for r in results)
     print("| mode | sim [h] | RTF | NaN | sent past a limit | asked past a limit | max measured "
           "overshoot [rad] | fallbacks | lost ticks | memory growth [MB] |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in results:
         print(f"| {r['mode']} | {r['sim_s'] / 3600:.3g} | {r['real_time_factor']:.1f} | "
-              f"{r['nan']} | {r['limit_violations']} | {r['asked_beyond_limits']} | "
+              f"{r['nan']} | {r['sent_beyond_limits']} | {r['asked_beyond_limits']} | "
               f"{r['max_measured_overshoot_rad']:.2g} | {r['solver_fallbacks']} | "
               f"{r['lost_ticks']} | {r['memory_growth_mb']:.1f} |")
     if args.json:

@@ -79,7 +79,10 @@ def build(cfg: Config, mode: str | None = None, sim: str | None = None) -> Syste
         if name not in model.names:
             raise ConfigError(str(cfg.source), f"controller.joint_weights.{name}",
                               f"unknown joint; controlled: {model.names}")
-    controller = make_controller(cfg.controller, model, tasks, cfg.robot, mode)
+    try:
+        controller = make_controller(cfg.controller, model, tasks, cfg.robot, mode)
+    except ConfigError as exc:
+        raise ConfigError(str(cfg.source), exc.key, exc.message) from None
     n = model.n_joints
     kind = sim or cfg.sim.kind
     if kind == "mujoco":

@@ -142,3 +142,17 @@ def test_cli_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys):
                  "--quiet"]) == 2
     assert "--set: run.seed" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_control_rate_must_divide_the_physics_rate(tmp_path):
+    path = _write(tmp_path, "sim: {kind: mujoco, physics_hz: 1000}\ncontroller: {rate_hz: 300}\n")
+    with pytest.raises(ConfigError, match="whole multiple") as exc:
+        load_config(path)
+    assert exc.value.key == "sim.physics_hz"
+
+
+def test_placo_refuses_joint_weights(tmp_path):
+    path = _write(tmp_path, "controller:\n  joint_weights: {neck_yaw: 2.0}\n")
+    with pytest.raises(ConfigError, match="placo mode has no per-joint weights") as exc:
+        build(load_config(path), mode="placo")
+    assert exc.value.key == "controller.joint_weights" and exc.value.file == str(path.resolve())

@@ -52,6 +52,8 @@ def _build(case: str, variant: str):
         _, priority, solver = variant.split("_")
         mode = "qp"
         extra = [f"controller.qp.priority={priority}", f"controller.qp.solver={solver}"]
+    if variant == "placo":  # placo has no per-joint weights (it ignored them when recorded)
+        overrides = [o for o in overrides if not o.startswith("controller.joint_weights")]
     return build(load_config(ROOT / "tasks" / path, [*overrides, *extra]), mode=mode,
                  sim="kinematic")
 

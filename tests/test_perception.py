@@ -519,3 +519,10 @@ def test_triangulation_uses_the_controllers_poses(mj):
     R_m, p_m = m.camera_pose("left_wide")
     np.testing.assert_allclose(obs.r_measured, R_m @ R_s.T @ (r - p_s) + p_m, atol=1e-8)
     assert np.linalg.norm(obs.r_measured - r) > 0.015  # ≈ 0.02 rad × 1 m
+
+
+def test_black_is_not_red_even_with_a_zero_value_bound():
+    from qp_gaze.perception import hsv_mask
+
+    black = np.zeros((4, 4, 3), np.uint8)
+    assert not hsv_mask(black, (340, 0.5, 0.0), (20, 1, 1)).any()

@@ -14,7 +14,7 @@ def test_one_minute_soak_is_safe(mode):
     r = soak_one(mode, 60.0, seed=1)
     assert r["ticks"] == 6000
     assert r["nan"] == 0 and r["nonfinite_estimates"] == 0
-    assert r["limit_violations"] == 0  # nothing sent past a limit by > 1e-9
+    assert r["sent_beyond_limits"] == 0  # nothing sent past a limit by > 1e-9
     assert r["max_measured_overshoot_rad"] < 0.05
     assert r["memory_growth_mb"] < 10
     assert r["lost_ticks"] > 0  # the hostile targets did make it lose the target

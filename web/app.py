@@ -314,10 +314,14 @@ class Demo:
     def _build_compare(self, mode: str) -> None:
         """A second head (kinematic sim) on the same target and the same task objects; it
         cannot render, so `rendered` perception becomes `projected` for it."""
-        cfg = self.cfg
+        cfg = self.cfg.model_copy(deep=True)
         if cfg.perception.mode == "rendered":
-            cfg = cfg.model_copy(deep=True)
             cfg.perception.mode = "projected"
+        # what only the MuJoCo scene has: the occluder and a perturbed head
+        cfg.scenario.occlusion_s = []
+        for key in ("link_offset_mm", "joint_offset_deg", "camera_mount_deg"):
+            setattr(cfg.model_errors, key, 0.0)
+        cfg.sim.kind = "kinematic"
         s = build(cfg, mode=mode, sim="kinematic")
         s.tasks = self.system.tasks  # nodding, teleop, weights: one set for both heads
         s.controller = make_controller(self.cfg.controller, s.model, s.tasks, self.cfg.robot,

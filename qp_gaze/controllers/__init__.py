@@ -8,6 +8,7 @@ from qp_gaze.config import ControllerConfig, RobotConfig
 from qp_gaze.controllers.base import Controller, ControlResult
 from qp_gaze.controllers.pinv import PinvController
 from qp_gaze.controllers.qp import QpController
+from qp_gaze.errors import ConfigError
 from qp_gaze.model import HeadModel
 from qp_gaze.tasks import TaskSet
 
@@ -34,6 +35,10 @@ def make_controller(cfg: ControllerConfig, model: HeadModel, tasks: TaskSet,
     if mode == "placo":
         from qp_gaze.controllers.placo import PlacoController
 
+        if np.any(W != 1.0):
+            raise ConfigError("controller", "controller.joint_weights",
+                              "placo mode has no per-joint weights (its regularisation is "
+                              "uniform); allowed with placo: {} (use qp or pinv for weights)")
         return PlacoController(model, tasks, dt, W, locked=dict(robot.locked) if robot else {},
                                damping=cfg.qp.damping)
     raise ValueError(f"unknown controller mode {mode!r}; allowed: {', '.join(MODES)}")

@@ -123,19 +123,3 @@ class PinvController(Controller):
             return ControlResult(np.zeros(self.model.nq),
                                  "fallback: non-finite pseudoinverse; holding")
         return ControlResult(qdot, "solved")
-
-    def _solve_reference(self, state: TickState) -> ControlResult:
-        """The straightforward implementation (the fast :meth:`_solve` gives the same q̇)."""
-        gaze = self.tasks.gaze.rows(self.model, state)
-        Jp, self.last_lambda = weighted_pinv(gaze.A, self.W, self.damping,
-                                             self.singular_threshold)
-        qdot_n = nullspace_velocity(self.tasks.secondary_rows(self.model, state), self.model.nq)
-        N = np.eye(self.model.nq) - Jp @ gaze.A
-        qdot = Jp @ gaze.b + N @ qdot_n
-        if self.scale_to_velocity_limits:
-            ratio = float(np.max(np.abs(qdot) / self.model.velocity_limit))
-            if ratio > 1.0:
-                qdot = qdot / ratio
-        if not np.all(np.isfinite(qdot)):
-            return ControlResult(np.zeros(self.model.nq), "non-finite pseudoinverse; holding")
-        return ControlResult(qdot, "solved")

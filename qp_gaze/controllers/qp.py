@@ -72,6 +72,8 @@ class QpController(Controller):
         self.reset()
 
     def reset(self) -> None:
+        """New solver workspaces (no warm start). The counters ``fallbacks`` and
+        ``stage2_skipped`` are cumulative over the controller's life and are kept."""
         n, m = self.model.nq, 3 * len(self.model.eyes)
         backend = BACKENDS[self.solver]
         self._stage1 = backend(n, 0, self.settings)

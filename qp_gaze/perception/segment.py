@@ -85,6 +85,8 @@ def hsv_mask(
     delta = (mx - mn).astype(np.float32) / np.float32(scale)  # mx ≥ mn: no uint8 wrap
     # S·V = Δ: test S ∈ [s_lo, s_hi] as Δ ∈ [s_lo·V, s_hi·V] to avoid dividing by V = 0.
     ok = (mxf >= v_lo) & (mxf <= v_hi) & (delta >= s_lo * mxf) & (delta <= s_hi * mxf)
+    if s_lo > 0:  # black (V = 0) has S = 0, which the Δ test above would let through
+        ok &= mxf > 0
     rows, cols = np.nonzero(ok)
     if rows.size == 0:
         return ok
