@@ -93,7 +93,10 @@ def test_page_loads_and_drives_the_loop(demo, page):
              what="the new target in the image centre")
     np.testing.assert_allclose(demo.gizmo.position[2], 1.7)
 
-    # the server-side gizmo drag (what the canvas drag calls) shows up in the GUI fields
+    # the server-side gizmo drag (what the canvas drag calls) shows up in the GUI fields;
+    # first let the edited field lose focus, so a late change event from it cannot race the drag
+    z.blur()
+    page.wait_for_timeout(500)
     demo.drag_target([1.1, -0.2, 1.55])
     wait_for(lambda: abs(float(row_inputs(page, "Target").nth(1).input_value()) + 0.2) < 1e-6,
              what="the GUI showing the dragged target")
