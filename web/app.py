@@ -1136,8 +1136,13 @@ def main(argv: list[str] | None = None) -> int:
         while not demo.stop_event.wait(0.5):
             pass
     except KeyboardInterrupt:
-        print("\nqp_gaze demo: stopping", flush=True)
+        pass
     finally:
+        # a second Ctrl-C (make forwards one, impatient users press twice) must not cut the
+        # clean-up short: ignore it while stopping
+        for sig in handlers:
+            signal.signal(sig, signal.SIG_IGN)
+        print("\nqp_gaze demo: stopping", flush=True)
         demo.stop()
         for sig, h in handlers.items():
             signal.signal(sig, h)
