@@ -2,7 +2,7 @@
 # each held for dwell_s; the narrow-image position is read after settling.
 base: default.yaml
 sim: {kind: mujoco}          # the paper's closed loop: MuJoCo, and the target seen by
-perception: {mode: rendered} # the wide stereo pair (--sim kinematic needs perception.mode=truth)
+perception: {mode: rendered} # the wide stereo pair (--sim kinematic: perception truth or projected)
 scenario:
   kind: steps
   points_m:

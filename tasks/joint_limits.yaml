@@ -3,7 +3,7 @@
 # qp keeps the limit as a hard bound; pinv needs tasks.joint_limits.enabled=true to retreat.
 base: default.yaml
 sim: {kind: mujoco}          # the paper's closed loop: MuJoCo, and the target seen by
-perception: {mode: rendered} # the wide stereo pair (--sim kinematic needs perception.mode=truth)
+perception: {mode: rendered} # the wide stereo pair (--sim kinematic: perception truth or projected)
 limits:
   position_rad:
     head_pitch: [-0.2, 0.2]

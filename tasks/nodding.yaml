@@ -3,7 +3,7 @@
 # (applied to the joint behind the controller's back). Compare with --set tasks.nodding.mode=...
 base: default.yaml
 sim: {kind: mujoco}          # the paper's closed loop: MuJoCo, and the target seen by
-perception: {mode: rendered} # the wide stereo pair (--sim kinematic needs perception.mode=truth)
+perception: {mode: rendered} # the wide stereo pair (--sim kinematic: perception truth or projected)
 tasks:
   nodding:
     mode: secondary
