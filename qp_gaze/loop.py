@@ -77,7 +77,7 @@ class Loop:
         self.stats = LoopStats()
         # Before any finite estimate, "the last one" is the point the eyes look at in the rest
         # pose, so a NaN from the start keeps the head at rest.
-        self._last_target = (system.perception.rest_point.copy(), np.zeros(3))
+        self._last_r = system.perception.rest_point.copy()
         self.dt = 1.0 / system.cfg.controller.rate_hz
         self.q = system.q0.copy()
         self.k = 0
@@ -106,10 +106,10 @@ class Loop:
         est = self.estimate = p.estimate(t)
         r_hat, rdot_hat = est.r, est.rdot
         if np.all(np.isfinite(r_hat)) and np.all(np.isfinite(rdot_hat)):
-            self._last_target = (r_hat, rdot_hat)
+            self._last_r = r_hat
         else:  # never hand NaN to a controller: hold the last finite estimate
             self.stats.nonfinite_estimates += 1
-            r_hat, rdot_hat = self._last_target[0], np.zeros(3)
+            r_hat, rdot_hat = self._last_r, np.zeros(3)
         if est.status == "lost":
             res = self._return_to_rest()
             self.stats.lost_ticks += 1

@@ -48,8 +48,7 @@ class TaskSet:
                          ) -> list[tuple[np.ndarray, np.ndarray, float]]:
         """:meth:`secondary_rows` as (indices, b, weight) — every secondary task is a selection
         task — in the same order, without building the selection matrices."""
-        return [r for t in (self.nodding, self.joint_limits, self.teleop, self.posture)
-                if (r := t.select(model, state)) is not None]
+        return [r for t in self.secondary if (r := t.select(model, state)) is not None]
 
     def check_joints(self, model: HeadModel, source: str) -> None:
         """Raise ConfigError if a task names a joint the model does not control."""
