@@ -65,5 +65,9 @@ def project(
     point_w: np.ndarray,
     inside_only: bool = True,
 ) -> np.ndarray:
-    """Project a world point [m] through a camera at pose (R_wc, p_wc) (world ← optical)."""
-    return camera.project_local(R_wc.T @ (np.asarray(point_w) - p_wc), inside_only)
+    """Project a world point [m] through a camera at pose (R_wc, p_wc) (world ← optical);
+    (NaN, NaN) for a non-finite point."""
+    point_w = np.asarray(point_w, float)
+    if not np.all(np.isfinite(point_w)):
+        return np.array([np.nan, np.nan])
+    return camera.project_local(R_wc.T @ (point_w - p_wc), inside_only)

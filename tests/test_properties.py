@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from qp_gaze.config import load_config
 from qp_gaze.errors import ConfigError
+from qp_gaze.loop import Loop
 from qp_gaze.system import build
 from tests.conftest import KINEMATIC, TASKS, make_system
 
@@ -81,15 +82,21 @@ def _system(mode, priority):
        targets=st.lists(target, min_size=1, max_size=40),
        seed=st.integers(0, 2**31 - 1))
 def test_any_target_sequence_keeps_the_head_safe(mode, priority, targets, seed):
+    """Through the real loop (perception, safety layer, sim): whatever the targets, every
+    command is finite and lands inside the limits; qp and placo never even ask past them."""
     s = _system(mode, priority)
-    m, c = s.model, s.controller
-    q = m.random_configuration(np.random.default_rng(seed))
-    for k, r in enumerate(targets):
-        res = c.step(q, np.asarray(r, float), np.zeros(3), 0.01 * k)
-        lb, ub = c.velocity_bounds(q)
-        assert np.all(np.isfinite(res.qdot))
-        qdot = np.clip(res.qdot, lb, ub)  # the loop's safety layer
-        if mode != "pinv":  # qp and placo respect the bounds themselves
-            assert np.allclose(qdot, res.qdot, atol=1e-12)
-        q = q + qdot * c.dt
-        assert np.all(q >= m.lower - 1e-9) and np.all(q <= m.upper + 1e-9)
+    m = s.model
+    loop = Loop(s)
+    loop.q = m.random_configuration(np.random.default_rng(seed))
+    s.sim.reset(loop.q[: m.n_joints])
+    s.scenario.kind = "static"
+    for r in targets:
+        s.scenario.position_m = np.asarray(r, float)
+        loop.tick()
+    qdot, q = np.asarray(loop.log.qdot), np.asarray(loop.log.q)
+    assert np.all(np.isfinite(qdot)) and np.all(np.isfinite(loop.q))
+    assert loop.stats.sent_beyond_limits == 0
+    assert np.all(loop.q >= m.lower - 1e-9) and np.all(loop.q <= m.upper + 1e-9)
+    assert np.all(q >= m.lower - 1e-9) and np.all(q <= m.upper + 1e-9)
+    if mode != "pinv":  # qp and placo respect the bounds themselves
+        assert loop.stats.limit_violations == 0
