@@ -84,7 +84,7 @@ class Joint:
     effort: float = 0.0  # N m or N; also the MJCF actuatorfrcrange
     damping: float = 0.0  # N m s/rad or N s/m
     armature: float = 0.0  # reflected rotor inertia (MJCF only)
-    kp: float = 0.0  # MJCF position actuator gain
+    kp: float = 0.0  # MJCF position-servo gain (the integrator actuator <joint>_pos)
     kv: float = 0.0  # MJCF velocity actuator gain
 
 
@@ -497,9 +497,14 @@ def write_mjcf(robot: Robot) -> str:
     out += _mjcf_body(robot, robot.link(robot.root), None, 2)
     out += ["  </worldbody>", "  <actuator>"]
     moving = [j for j in robot.joints if j.kind != "fixed"]
+    # <joint>_pos: a position servo whose set-point is the actuator's activation, integrated
+    # by MuJoCo from ctrl = the set-point's rate (an intvelocity actuator): force
+    # kp·(act − q), act clamped to the joint range; actearly: the force of a step uses the
+    # set-point at its end, so ramping the set-point needs no Python per physics step.
     for j in moving:
-        out.append(f'    <position name="{j.name}_pos" joint="{j.name}" kp="{f(j.kp)}" kv="0.0" '
-                   f'ctrlrange="{f(j.lower)} {f(j.upper)}"/>')
+        out.append(f'    <general name="{j.name}_pos" joint="{j.name}" dyntype="integrator" '
+                   f'gainprm="{f(j.kp)}" biastype="affine" biasprm="0.0 {f(-j.kp)} 0.0" '
+                   f'actrange="{f(j.lower)} {f(j.upper)}" actearly="true"/>')
     for j in moving:
         out.append(f'    <velocity name="{j.name}_vel" joint="{j.name}" kv="{f(j.kv)}" '
                    f'ctrlrange="{f(-j.velocity)} {f(j.velocity)}"/>')

@@ -159,10 +159,15 @@ def test_limits_damping_and_actuators_agree(models):
         assert m.jnt_actfrclimited[jm.id] == 1
         pos, velo = m.actuator(f"{name}_pos"), m.actuator(f"{name}_vel")
         assert m.actuator_trnid[pos.id, 0] == jm.id and m.actuator_trnid[velo.id, 0] == jm.id
-        assert tuple(pos.ctrlrange) == (lo, hi)
+        # the position servo: its activation is the set-point, integrated from ctrl = its rate
+        # and clamped to the joint range; actearly: a step's force uses the step's end value
+        assert m.actuator_dyntype[pos.id] == mujoco.mjtDyn.mjDYN_INTEGRATOR
+        assert m.actuator_actlimited[pos.id] and tuple(pos.actrange) == (lo, hi)
+        assert m.actuator_actearly[pos.id] and not m.actuator_ctrllimited[pos.id]
         assert tuple(velo.ctrlrange) == (-vel, vel)
         kp, kv = pos.gainprm[0], velo.gainprm[0]
         assert kp > 0 and pos.biasprm[1] == -kp and pos.biasprm[2] == 0.0  # position, kv 0
+        assert pos.biasprm[0] == 0.0 and m.actuator_gaintype[pos.id] == 0
         assert kv > 0 and velo.biasprm[2] == -kv and velo.biasprm[1] == 0.0  # velocity
     assert m.nu == 2 * len(models.joints)
 

@@ -4,6 +4,8 @@ rendering and rate checks."""
 from __future__ import annotations
 
 import os
+import re
+import shutil
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering (before mujoco is imported)
 
@@ -82,6 +84,84 @@ def test_servo_tracks_sinusoidal_velocity_command(head):
     assert np.abs(sim.qvel).max() <= 1e-2
 
 
+class _PerStepReference:
+    """The servo as it was driven before MuJoCo integrated the set-point: a ``position``
+    actuator whose ctrl a Python loop ramps at every physics step (set-point += q̇·h, clipped
+    to the limits; feed-forward = the set-point's actual rate) — the reference the integrator
+    actuators must reproduce."""
+
+    def __init__(self, tmp_path, lower, upper, physics_hz: float, offsets) -> None:
+        import mujoco
+
+        src = os.path.join(ROOT, "robots", "foveated_head")
+        with open(os.path.join(src, "head.xml"), encoding="utf-8") as f:
+            head = f.read()
+        head, count = re.subn(
+            r'<general name="(\w+)_pos" joint="(\w+)" dyntype="integrator" gainprm="([-\d.e]+)"'
+            r' biastype="affine" biasprm="[^"]*" actrange="([^"]*)" actearly="true"/>',
+            r'<position name="\1_pos" joint="\2" kp="\3" kv="0.0" ctrlrange="\4"/>', head)
+        assert count == 7
+        (tmp_path / "head.xml").write_text(head, encoding="utf-8")
+        shutil.copy(os.path.join(src, "scene.xml"), tmp_path / "scene.xml")
+        self.m = mujoco.MjModel.from_xml_path(str(tmp_path / "scene.xml"))
+        self.m.opt.timestep = self.h = 1.0 / physics_hz
+        self.d = mujoco.MjData(self.m)
+        self.lower, self.upper, self.offsets = lower, upper, offsets
+        self.sp = np.zeros(len(lower))
+        self.d.qpos[:7] = offsets
+        self.d.ctrl[:7] = offsets
+        mujoco.mj_forward(self.m, self.d)
+        self._step = mujoco.mj_step
+
+    def step(self, qdot: np.ndarray, dt: float) -> np.ndarray:
+        k = round(dt / self.h)
+        for _ in range(k):
+            new = np.clip(self.sp + qdot * self.h, self.lower, self.upper)
+            self.d.ctrl[7:] = np.clip((new - self.sp) / self.h, -self.m.actuator_ctrlrange[
+                7:, 1], self.m.actuator_ctrlrange[7:, 1])
+            self.d.ctrl[:7] = new + self.offsets
+            self.sp = new
+            self._step(self.m, self.d)
+        return self.d.qpos[:7] - self.offsets
+
+
+@pytest.mark.parametrize("physics_hz", [1000.0, 500.0])
+@pytest.mark.parametrize("joint_offset_deg", [0.0, 1.0])
+def test_integrator_servo_matches_the_per_step_python_ramp(tmp_path, physics_hz,
+                                                           joint_offset_deg):
+    """MuJoCo ramping the set-point itself (one mj_step(nstep) per tick) gives the trajectory
+    of the old Python loop over physics steps, to rounding: a nodding sinusoid on every joint,
+    then (without zero offsets, whose clamping differs by design at the limits) pushing every
+    joint into its limit and back."""
+    from qp_gaze.sim.model_errors import ModelErrors
+
+    cfg = load_config(os.path.join(ROOT, TASKS["foveated_head"]))
+    model = build_model(cfg)
+    n = model.n_joints
+    lo, hi = model.lower[:n].copy(), model.upper[:n].copy()
+    lo[3], hi[3] = -0.2, 0.2  # a configured limit narrower than the joint range
+    errors = ModelErrors(joint_offset_deg=joint_offset_deg, seed=2)
+    sim = MujocoSim(cfg.robot.mjcf, model.joint_names, lo, hi, physics_hz, 100.0, errors=errors)
+    ref = _PerStepReference(tmp_path, lo, hi, physics_hz, sim.joint_offset)
+    sim.reset(np.zeros(n))
+    t = np.arange(300) * 0.01
+    commands = list(np.outer(np.cos(np.pi * t), 0.3 * np.pi * np.ones(n)))
+    if joint_offset_deg == 0.0:
+        vmax = 0.9 * model.velocity_limit[:n]
+        commands += [vmax] * 120 + [-vmax] * 240 + [np.zeros(n)] * 20
+    worst = 0.0
+    try:
+        for qdot in commands:
+            q, q_ref = sim.step(qdot, 0.01), ref.step(qdot, 0.01)
+            worst = max(worst, float(np.abs(q - q_ref).max()))
+            assert np.abs(sim.setpoint - ref.sp).max() <= 1e-9
+    finally:
+        sim.close()
+    assert worst <= 1e-9, worst
+    if joint_offset_deg == 0.0:
+        assert np.array_equal(sim.setpoint, lo)  # pushed onto the lower limits at the end
+
+
 def test_head_holds_against_gravity(head):
     """gravcomp: the servo holds q anywhere without sagging (kp 60 alone sags ≈ 0.09 rad)."""
     _, model, sim = head
@@ -156,8 +236,8 @@ def test_setpoints_stay_inside_limits_when_pushed_past(head):
             q = sim.step(vel, 0.01)
             sp = sim.setpoint
             assert np.all(sp >= lo) and np.all(sp <= hi)
-            ctrl = sim.data.ctrl[sim._apos]
-            assert np.all(ctrl >= lo) and np.all(ctrl <= hi)
+            act = sim.data.act[sim._act]  # what the servos track (no zero offsets here)
+            assert np.all(act >= lo) and np.all(act <= hi)
         assert np.array_equal(sim.setpoint, hi if sign > 0 else lo)
         assert np.abs(q - sim.setpoint).max() <= 2e-3  # resting on the stop, not beyond
         # the feed-forward stops too once the set-point sits on the limit

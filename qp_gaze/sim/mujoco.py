@@ -1,16 +1,20 @@
 """MuJoCo simulation of a head: the same face as :class:`~qp_gaze.sim.kinematic.KinematicSim`.
 
-Each head joint of the MJCF has a ``position`` actuator ``<joint>_pos`` (kp) and a ``velocity``
-actuator ``<joint>_vel`` (kv): a PD servo with velocity feed-forward. :meth:`MujocoSim.step`
-turns the controller's joint velocities into servo commands **at every physics step**: the
-position set-point integrates q̇ (set-point += q̇·h, clipped to [lower, upper]) and the velocity
-actuator gets the set-point's rate as feed-forward. A set-point that jumped once per control tick
-instead would make a stiff servo ring.
+Each head joint of the MJCF has a position servo ``<joint>_pos`` (kp) and a ``velocity``
+actuator ``<joint>_vel`` (kv): a PD servo with velocity feed-forward. The position servo is an
+integrator actuator (robots/generate.py): its activation is the set-point, which MuJoCo itself
+ramps at ctrl = q̇ **at every physics step** and clamps to the joint range (``actrange``, here
+narrowed to the configured limits); with ``actearly`` each step's force uses the set-point at the
+step's end. The velocity actuator gets the set-point's rate as feed-forward (0 once it sits on a
+limit). So :meth:`MujocoSim.step` sets two ctrl vectors and makes one ``mj_step(nstep=k)`` call
+per control tick — only in a tick where a set-point runs into a limit does it split the tick
+where the feed-forward changes. A set-point that jumped once per control tick instead would make
+a stiff servo ring.
 
 The MJCF bodies carry ``gravcomp="1"`` (see robots/generate.py): gravity is cancelled by a
 passive force, so the servo does not sag and the effort limits are all for motion.
 
-Joints the controller does not control are held by their position actuators at the value given
+Joints the controller does not control are held by their position servos at the value given
 in ``locked``. Camera poses come from MuJoCo's own ``cam_xpos``/``cam_xmat`` (ground truth,
 independent of pinocchio), in the OpenCV optical convention (+z forward, +x right, +y down).
 """
@@ -80,6 +84,7 @@ class MujocoSim:
         self.physics_hz = float(physics_hz)
         self.control_hz = float(control_hz)
         self.h = 1.0 / self.physics_hz
+        self._dt_steps: tuple[float, int] = (-1.0, 0)  # last dt [s] → physics steps
         self.substeps = self._substeps(1.0 / self.control_hz)
 
         self.model = mujoco.MjModel.from_xml_path(str(mjcf_path))
@@ -112,14 +117,36 @@ class MujocoSim:
             except KeyError as exc:
                 raise ValueError(f"{mjcf_path}: every joint needs actuators <joint>_pos and "
                                  f"<joint>_vel ({exc})") from None
+            integrator = int(mujoco.mjtDyn.mjDYN_INTEGRATOR)
+            bad = [j for j, a in zip(names, pos, strict=True)
+                   if int(m.actuator_dyntype[a]) != integrator or not m.actuator_actlimited[a]
+                   or not m.actuator_actearly[a]]
+            if bad:
+                raise ValueError(f"{mjcf_path}: the servos <joint>_pos of {bad} must be "
+                                 "integrator actuators with actrange and actearly (the set-point "
+                                 "is their activation); regenerate with robots/generate.py")
             return qadr, dadr, pos, vel
 
         self._qadr, self._dadr, self._apos, self._avel = ids(self.joint_names)
         lk = list(self.locked)
         self._lqadr, self._ldadr, self._lapos, self._lavel = ids(lk)
+        self._act = m.actuator_actadr[self._apos].copy()
+        self._lact = m.actuator_actadr[self._lapos].copy()
         self._locked_q = np.array([self.locked[j] for j in lk], dtype=float)
         self._vel_lo = m.actuator_ctrlrange[self._avel, 0].copy()
         self._vel_hi = m.actuator_ctrlrange[self._avel, 1].copy()
+        # The set-points (activations, in true joint angles) stay inside the configured limits
+        # shifted by the zero offsets, and inside the joint range of the MJCF.
+        rng = m.actuator_actrange[self._apos]
+        act_lo = np.maximum(self.lower + self.joint_offset, rng[:, 0])
+        act_hi = np.minimum(self.upper + self.joint_offset, rng[:, 1])
+        if np.any(act_lo > act_hi):
+            raise ValueError(f"the limits [{self.lower}, {self.upper}] shifted by the joint zero "
+                             f"offsets {self.joint_offset} leave the joint ranges of {mjcf_path}")
+        m.actuator_actrange[self._apos, 0] = act_lo
+        m.actuator_actrange[self._apos, 1] = act_hi
+        self._sp_lo = act_lo - self.joint_offset  # the same limits in measured coordinates
+        self._sp_hi = act_hi - self.joint_offset
         try:
             self._mocap = int(m.body_mocapid[m.body("target").id])
         except KeyError:
@@ -138,7 +165,6 @@ class MujocoSim:
         self._ray_groups = np.array([1, 0, 1, 1, 1, 1], dtype=np.uint8)
         self._ray_geom = np.array([-1], dtype=np.int32)
 
-        self.setpoint = np.zeros(n)
         self.nonfinite_commands = 0
         self._steps = 0
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
@@ -158,6 +184,12 @@ class MujocoSim:
         return self.data.qvel[self._dadr].copy()
 
     @property
+    def setpoint(self) -> np.ndarray:
+        """The servos' position set-points in measured coordinates [rad or m] (the
+        activations of the ``<joint>_pos`` actuators minus the zero offsets)."""
+        return self.data.act[self._act] - self.joint_offset
+
+    @property
     def time(self) -> float:
         return self._steps * self.h
 
@@ -174,11 +206,10 @@ class MujocoSim:
         d.mocap_pos[:], d.mocap_quat[:] = mocap_pos, mocap_quat
         d.qpos[self._qadr] = q + self.joint_offset
         d.qpos[self._lqadr] = self._locked_q
-        self.setpoint = q.copy()
-        d.ctrl[self._apos] = q + self.joint_offset
-        d.ctrl[self._avel] = 0.0
-        d.ctrl[self._lapos] = self._locked_q
-        d.ctrl[self._lavel] = 0.0
+        d.act[self._act] = np.clip(q + self.joint_offset, self.model.actuator_actrange[
+            self._apos, 0], self.model.actuator_actrange[self._apos, 1])
+        d.act[self._lact] = self._locked_q
+        d.ctrl[:] = 0.0  # set-point rates and feed-forward: at rest
         self._steps = 0
         mujoco.mj_forward(self.model, d)
         self._stale = False
@@ -215,17 +246,21 @@ class MujocoSim:
     # ------------------------------------------------------------------ stepping
 
     def _substeps(self, dt: float) -> int:
+        if dt == self._dt_steps[0]:
+            return self._dt_steps[1]
         k = round(dt * self.physics_hz)
         if k < 1 or abs(dt - k * self.h) > STEP_TOL_S:
             raise ValueError(
                 f"dt = {dt!r} s (control rate {1.0 / dt if dt > 0 else float('inf'):g} Hz) is "
                 f"not a whole number of physics steps of {self.h!r} s (physics rate "
                 f"{self.physics_hz:g} Hz)")
+        self._dt_steps = (dt, k)
         return k
 
     def step(self, qdot: np.ndarray, dt: float) -> np.ndarray:
-        """Advance dt [s] (a whole number of physics steps) at commanded joint velocities qdot;
-        returns the measured q. Non-finite entries of qdot are taken as 0 and counted."""
+        """Advance dt [s] (a whole number of physics steps) at commanded joint velocities qdot
+        [rad/s or m/s]; returns the measured q. Non-finite entries of qdot are taken as 0 and
+        counted."""
         qdot = np.array(qdot, dtype=float).reshape(len(self.joint_names))
         bad = ~np.isfinite(qdot)
         if bad.any():
@@ -233,24 +268,39 @@ class MujocoSim:
             qdot[bad] = 0.0
         k = self._substeps(dt)
         m, d, h = self.model, self.data, self.h
-        # The set-point ramps at q̇ and stops at the limits: clip(sp₀ + j·q̇·h) for j = 1…k is
-        # the same as clipping after every step (sp₀ is inside and the ramp is monotone).
-        ramp = np.clip(self.setpoint + np.outer(np.arange(1, k + 1) * h, qdot),
-                       self.lower, self.upper)
-        prev = np.vstack([self.setpoint, ramp[:-1]])
-        # feed-forward = the set-point's actual rate (0 while it sits on a limit)
-        ff = np.clip((ramp - prev) / h, self._vel_lo, self._vel_hi)
-        pos = ramp + self.joint_offset
-        apos, avel, ctrl = self._apos, self._avel, d.ctrl
-        for j in range(k):
-            ctrl[avel] = ff[j]
-            ctrl[apos] = pos[j]
-            mujoco.mj_step(m, d)
-        sp = ramp[-1].copy()
-        self.setpoint = sp
+        d.ctrl[self._apos] = qdot  # MuJoCo ramps the set-points: act += q̇·h, clamped
+        sp0 = self.setpoint
+        end = sp0 + (k * h) * qdot
+        free = (end >= self._sp_lo) & (end <= self._sp_hi)
+        if free.all():  # no set-point meets a limit this tick: feed-forward q̇ throughout
+            d.ctrl[self._avel] = np.clip(qdot, self._vel_lo, self._vel_hi)
+            mujoco.mj_step(m, d, nstep=k)
+        else:
+            self._step_into_limits(qdot, sp0, k)
         self._steps += k
         self._stale = True
         return self.q
+
+    def _step_into_limits(self, qdot: np.ndarray, sp0: np.ndarray, k: int) -> None:
+        """A tick in which some set-point runs into (or sits on) a limit: the feed-forward of
+        each physics step is the set-point's actual rate — q̇ while free, the remainder in the
+        step that reaches the limit, 0 on it — stepped in runs of equal feed-forward."""
+        h = self.h
+        steps = np.arange(0, k + 1)[:, None] * h
+        ramp = np.clip(sp0 + steps * qdot, self._sp_lo, self._sp_hi)  # (k + 1) × n
+        ff = np.diff(ramp, axis=0) / h
+        inside = (sp0 + steps * qdot >= self._sp_lo) & (sp0 + steps * qdot <= self._sp_hi)
+        ff = np.where(inside[:-1] & inside[1:], qdot, ff)  # exactly q̇ while free
+        ff = np.clip(ff, self._vel_lo, self._vel_hi)
+        m, d, avel = self.model, self.data, self._avel
+        j = 0
+        while j < k:
+            run = 1
+            while j + run < k and np.array_equal(ff[j + run], ff[j]):
+                run += 1
+            d.ctrl[avel] = ff[j]
+            mujoco.mj_step(m, d, nstep=run)
+            j += run
 
     # ------------------------------------------------------------------ cameras
 

@@ -94,13 +94,13 @@
     </body>
   </worldbody>
   <actuator>
-    <position name="neck_pitch_pos" joint="neck_pitch" kp="600.0" kv="0.0" ctrlrange="-0.7 0.7"/>
-    <position name="neck_roll_pos" joint="neck_roll" kp="600.0" kv="0.0" ctrlrange="-0.5 0.5"/>
-    <position name="neck_yaw_pos" joint="neck_yaw" kp="600.0" kv="0.0" ctrlrange="-1.2 1.2"/>
-    <position name="head_pitch_pos" joint="head_pitch" kp="600.0" kv="0.0" ctrlrange="-0.5 0.5"/>
-    <position name="eye_tilt_pos" joint="eye_tilt" kp="4.0" kv="0.0" ctrlrange="-0.6 0.6"/>
-    <position name="left_eye_pan_pos" joint="left_eye_pan" kp="4.0" kv="0.0" ctrlrange="-0.8 0.8"/>
-    <position name="right_eye_pan_pos" joint="right_eye_pan" kp="4.0" kv="0.0" ctrlrange="-0.8 0.8"/>
+    <general name="neck_pitch_pos" joint="neck_pitch" dyntype="integrator" gainprm="600.0" biastype="affine" biasprm="0.0 -600.0 0.0" actrange="-0.7 0.7" actearly="true"/>
+    <general name="neck_roll_pos" joint="neck_roll" dyntype="integrator" gainprm="600.0" biastype="affine" biasprm="0.0 -600.0 0.0" actrange="-0.5 0.5" actearly="true"/>
+    <general name="neck_yaw_pos" joint="neck_yaw" dyntype="integrator" gainprm="600.0" biastype="affine" biasprm="0.0 -600.0 0.0" actrange="-1.2 1.2" actearly="true"/>
+    <general name="head_pitch_pos" joint="head_pitch" dyntype="integrator" gainprm="600.0" biastype="affine" biasprm="0.0 -600.0 0.0" actrange="-0.5 0.5" actearly="true"/>
+    <general name="eye_tilt_pos" joint="eye_tilt" dyntype="integrator" gainprm="4.0" biastype="affine" biasprm="0.0 -4.0 0.0" actrange="-0.6 0.6" actearly="true"/>
+    <general name="left_eye_pan_pos" joint="left_eye_pan" dyntype="integrator" gainprm="4.0" biastype="affine" biasprm="0.0 -4.0 0.0" actrange="-0.8 0.8" actearly="true"/>
+    <general name="right_eye_pan_pos" joint="right_eye_pan" dyntype="integrator" gainprm="4.0" biastype="affine" biasprm="0.0 -4.0 0.0" actrange="-0.8 0.8" actearly="true"/>
     <velocity name="neck_pitch_vel" joint="neck_pitch" kv="30.0" ctrlrange="-2.5 2.5"/>
     <velocity name="neck_roll_vel" joint="neck_roll" kv="30.0" ctrlrange="-2.5 2.5"/>
     <velocity name="neck_yaw_vel" joint="neck_yaw" kv="30.0" ctrlrange="-2.5 2.5"/>

@@ -51,9 +51,9 @@
     </body>
   </worldbody>
   <actuator>
-    <position name="mast_lift_pos" joint="mast_lift" kp="20000.0" kv="0.0" ctrlrange="0.0 0.3"/>
-    <position name="pan_pos" joint="pan" kp="20.0" kv="0.0" ctrlrange="-2.5 2.5"/>
-    <position name="tilt_pos" joint="tilt" kp="20.0" kv="0.0" ctrlrange="-1.0 1.0"/>
+    <general name="mast_lift_pos" joint="mast_lift" dyntype="integrator" gainprm="20000.0" biastype="affine" biasprm="0.0 -20000.0 0.0" actrange="0.0 0.3" actearly="true"/>
+    <general name="pan_pos" joint="pan" dyntype="integrator" gainprm="20.0" biastype="affine" biasprm="0.0 -20.0 0.0" actrange="-2.5 2.5" actearly="true"/>
+    <general name="tilt_pos" joint="tilt" dyntype="integrator" gainprm="20.0" biastype="affine" biasprm="0.0 -20.0 0.0" actrange="-1.0 1.0" actearly="true"/>
     <velocity name="mast_lift_vel" joint="mast_lift" kv="1000.0" ctrlrange="-0.1 0.1"/>
     <velocity name="pan_vel" joint="pan" kv="0.5" ctrlrange="-3.0 3.0"/>
     <velocity name="tilt_vel" joint="tilt" kv="0.5" ctrlrange="-3.0 3.0"/>
