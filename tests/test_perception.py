@@ -288,6 +288,62 @@ def test_filter_first_measurement_and_noise_free_tracking():
     assert not f.initialised
 
 
+def _reference_kalman(sigma_a: float, sigma_m: float, sigma_v0: float, times, zs):
+    """The filter of the module docstring in 6 × 6 matrices (the textbook form)."""
+    I3, H = np.eye(3), np.hstack([np.eye(3), np.zeros((3, 3))])
+    Rm = sigma_m**2 * I3
+    x, P, t0 = None, None, None
+    out = []
+    for t, z in zip(times, zs, strict=True):
+        if x is None:
+            x = np.concatenate([z, np.zeros(3)])
+            P = np.diag([sigma_m**2] * 3 + [sigma_v0**2] * 3)
+        else:
+            tau, q = t - t0, sigma_a**2
+            F = np.eye(6)
+            F[:3, 3:] = tau * I3
+            Q = np.block([[q * tau**4 / 4 * I3, q * tau**3 / 2 * I3],
+                          [q * tau**3 / 2 * I3, q * tau**2 * I3]])
+            x, P = F @ x, F @ P @ F.T + Q
+            K = P @ H.T @ np.linalg.inv(H @ P @ H.T + Rm)
+            x = x + K @ (z - H @ x)
+            A = np.eye(6) - K @ H
+            P = A @ P @ A.T + K @ Rm @ K.T
+        t0 = t
+        out.append((x.copy(), P.copy()))
+    return out
+
+
+def test_filter_equals_the_6x6_kalman_filter():
+    """The scalar 2 × 2 covariance (P = P₂ ⊗ I₃) gives the 6 × 6 filter's state and covariance
+    on irregular frames of a noisy moving target."""
+    rng = np.random.default_rng(5)
+    times = np.cumsum(rng.uniform(0.005, 0.05, 200))
+    zs = [np.array([1.0, 0.1, 1.6]) + 0.3 * np.sin(t) + rng.normal(0, 0.002, 3) for t in times]
+    f = TargetFilter(accel_sigma_m_s2=2.0, meas_sigma_m=0.002, init_velocity_sigma_m_s=10.0)
+    ref = _reference_kalman(2.0, 0.002, 10.0, times, zs)
+    for t, z, (x, P) in zip(times, zs, ref, strict=True):
+        f.update(t, z)
+        np.testing.assert_allclose(f.x, x, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(f.covariance, P, rtol=1e-9, atol=1e-18)
+
+
+def test_project_inside_equals_camera_project():
+    from qp_gaze.perception.pipeline import project_inside
+
+    rng = np.random.default_rng(9)
+    for seed in range(6):
+        cams, poses, point, _ = _random_stereo(seed)
+        for cam, (R, p) in zip(cams, poses, strict=True):
+            for x in [point, *(point + rng.normal(0, 1.5, (40, 3))), p, [np.nan, 0.0, 1.0]]:
+                want = project(cam, R, p, np.asarray(x, float), inside_only=True)
+                got = project_inside(cam, R, p, list(np.asarray(x, float)))
+                if np.all(np.isfinite(want)):
+                    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+                else:
+                    assert got is None
+
+
 # --------------------------------------------------------------------------- pipeline (MuJoCo)
 
 

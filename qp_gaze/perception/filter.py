@@ -12,6 +12,12 @@ Between times the target moves with a piecewise-constant white acceleration a ~ 
 
 The first measurement initialises r = z, ṙ = 0 with P = diag(σ_m² I, σ_v0² I), σ_v0 =
 ``init_velocity_sigma_m_s`` (large: the second measurement then sets ṙ ≈ Δr/Δt).
+
+F, Q, H and the initial P all act alike on the three axes (they are 2 × 2 blocks ⊗ I₃), so P
+stays P₂ ⊗ I₃ and the filter is three scalar constant-velocity filters sharing one 2 × 2
+covariance P₂ = [[p_rr, p_rv], [p_rv, p_vv]]: the code propagates P₂ in scalars (the same
+equations, a few µs instead of 6 × 6 matrix products); :attr:`TargetFilter.covariance` gives
+P₂ ⊗ I₃.
 """
 
 from __future__ import annotations
@@ -19,13 +25,6 @@ from __future__ import annotations
 import numpy as np
 
 _I3 = np.eye(3)
-_H = np.hstack([_I3, np.zeros((3, 3))])
-
-
-def _transition(tau: float) -> np.ndarray:
-    F = np.eye(6)
-    F[:3, 3:] = tau * _I3
-    return F
 
 
 class TargetFilter:
@@ -50,21 +49,25 @@ class TargetFilter:
 
     def reset(self) -> None:
         """Forget everything; the next :meth:`update` initialises the state."""
-        self.x = np.zeros(6)
-        self.P = np.eye(6)
+        self.r = np.zeros(3)  # position [m]
+        self.v = np.zeros(3)  # velocity [m/s]
+        self._p = (1.0, 0.0, 1.0)  # P₂ = [[p_rr, p_rv], [p_rv, p_vv]]
         self.t: float | None = None
 
     @property
     def initialised(self) -> bool:
         return self.t is not None
 
-    def _process_noise(self, tau: float) -> np.ndarray:
-        q = self.accel_sigma_m_s2**2
-        Q = np.zeros((6, 6))
-        Q[:3, :3] = q * tau**4 / 4.0 * _I3
-        Q[:3, 3:] = Q[3:, :3] = q * tau**3 / 2.0 * _I3
-        Q[3:, 3:] = q * tau**2 * _I3
-        return Q
+    @property
+    def x(self) -> np.ndarray:
+        """The state [r, ṙ] (6,) [m, m/s]."""
+        return np.concatenate([self.r, self.v])
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """The state covariance (6 × 6) = P₂ ⊗ I₃."""
+        prr, prv, pvv = self._p
+        return np.kron(np.array([[prr, prv], [prv, pvv]]), _I3)
 
     def predict(self, t: float) -> None:
         """Propagate state and covariance to time t [s] (≥ the filter's time)."""
@@ -75,9 +78,13 @@ class TargetFilter:
             raise ValueError(f"predict to t = {t} s, before the filter's time {self.t} s")
         if tau <= 0.0:
             return
-        F = _transition(tau)
-        self.x = F @ self.x
-        self.P = F @ self.P @ F.T + self._process_noise(tau)
+        # x ← F x;  P₂ ← F₂ P₂ F₂ᵀ + Q₂, F₂ = [[1, τ], [0, 1]], Q₂ = σ_a²[[τ⁴/4, τ³/2], [τ³/2, τ²]]
+        self.r = self.r + tau * self.v
+        q = self.accel_sigma_m_s2**2
+        prr, prv, pvv = self._p
+        self._p = (prr + 2.0 * tau * prv + tau * tau * pvv + q * tau**4 / 4.0,
+                   prv + tau * pvv + q * tau**3 / 2.0,
+                   pvv + q * tau * tau)
         self.t = float(t)
 
     def update(self, t: float, r_meas: np.ndarray) -> None:
@@ -85,20 +92,24 @@ class TargetFilter:
         z = np.asarray(r_meas, float).reshape(3)
         if not np.all(np.isfinite(z)):
             raise ValueError(f"non-finite measurement {z}")
-        Rm = self.meas_sigma_m**2 * _I3
+        rm = self.meas_sigma_m**2
         if self.t is None:
-            self.x = np.concatenate([z, np.zeros(3)])
-            self.P = np.zeros((6, 6))
-            self.P[:3, :3] = Rm
-            self.P[3:, 3:] = self.init_velocity_sigma_m_s**2 * _I3
+            self.r, self.v = z.copy(), np.zeros(3)
+            self._p = (rm, 0.0, self.init_velocity_sigma_m_s**2)
             self.t = float(t)
             return
         self.predict(t)
-        S = _H @ self.P @ _H.T + Rm
-        K = np.linalg.solve(S, _H @ self.P).T  # P Hᵀ S⁻¹ (S, P symmetric)
-        self.x = self.x + K @ (z - _H @ self.x)
-        A = np.eye(6) - K @ _H
-        self.P = A @ self.P @ A.T + K @ Rm @ K.T
+        prr, prv, pvv = self._p
+        s = prr + rm  # S = H P Hᵀ + σ_m²
+        kr, kv = prr / s, prv / s  # K = P Hᵀ S⁻¹
+        innovation = z - self.r
+        self.r = self.r + kr * innovation
+        self.v = self.v + kv * innovation
+        # Joseph form: P ← A P Aᵀ + K σ_m² Kᵀ with A = I − K H = [[1 − k_r, 0], [−k_v, 1]]
+        a = 1.0 - kr
+        self._p = (a * a * prr + kr * kr * rm,
+                   a * (prv - kv * prr) + kr * kv * rm,
+                   pvv - 2.0 * kv * prv + kv * kv * prr + kv * kv * rm)
 
     def estimate(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(r, ṙ) extrapolated to time t [s] at constant velocity; the filter is unchanged.
@@ -108,5 +119,4 @@ class TargetFilter:
         """
         if self.t is None:
             raise RuntimeError("TargetFilter.estimate before the first update")
-        r, v = self.x[:3], self.x[3:]
-        return r + (float(t) - self.t) * v, v.copy()
+        return self.r + (float(t) - self.t) * self.v, self.v.copy()

@@ -33,12 +33,13 @@ narrow cameras, (1.095, 0, 1.62) m. r and ṙ are never NaN.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
 
-from qp_gaze.camera import PinholeCamera, project
+from qp_gaze.camera import PinholeCamera
 from qp_gaze.config import PerceptionConfig
 from qp_gaze.errors import ConfigError
 from qp_gaze.model import HeadModel
@@ -52,6 +53,25 @@ _NAN2 = np.full((2, 2), np.nan)
 
 
 ROI_MIN_PX = 40  # half-size of the smallest tracking window [px]
+
+
+def project_inside(camera: PinholeCamera, R: np.ndarray, p: np.ndarray,
+                   x: list[float]) -> tuple[float, float] | None:
+    """:func:`qp_gaze.camera.project` of the world point x [m] (a list of 3 floats) through a
+    camera at pose (R, p) (world ← optical), ``inside_only``: (u, v) [px], or None where that
+    gives NaN (non-finite, at or behind the image plane, outside the image). In Python scalars:
+    a 3-vector costs less this way than as numpy calls."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    p0, p1, p2 = p.tolist()
+    d0, d1, d2 = x[0] - p0, x[1] - p1, x[2] - p2
+    z = r02 * d0 + r12 * d1 + r22 * d2  # the optical-frame point Rᵀ (x − p)
+    if not math.isfinite(z) or z <= 1e-9:
+        return None
+    u = camera.fx * (r00 * d0 + r10 * d1 + r20 * d2) / z + camera.cx
+    v = camera.fy * (r01 * d0 + r11 * d1 + r21 * d2) / z + camera.cy
+    if not (0.0 <= u < camera.width and 0.0 <= v < camera.height):
+        return None
+    return u, v
 
 
 @dataclass(frozen=True)
@@ -254,17 +274,19 @@ class Perception:
         uv = _NAN2.copy()
         has_cameras = callable(getattr(sim, "camera_pose", None))
         visible = getattr(sim, "target_visible", None)
+        x = np.asarray(target, float).tolist()
         for i, (name, cam) in enumerate(zip(self.cameras, self.intrinsics, strict=True)):
             R, p = sim.camera_pose(name) if has_cameras else model_poses[i]
-            x = project(cam, R, p, target, inside_only=True)
-            if not np.all(np.isfinite(x)):
+            px = project_inside(cam, R, p, x)
+            if px is None:
                 continue
             if visible is not None and not visible(name):
                 continue  # occluded: the line of sight is blocked
             if self.pixel_noise_px > 0:
-                x = x + self.rng.normal(0.0, self.pixel_noise_px, 2)
-            if 0.0 <= x[0] < cam.width and 0.0 <= x[1] < cam.height:
-                uv[i] = x
+                noise = self.rng.normal(0.0, self.pixel_noise_px, 2)
+                px = (px[0] + float(noise[0]), px[1] + float(noise[1]))
+            if 0.0 <= px[0] < cam.width and 0.0 <= px[1] < cam.height:
+                uv[i] = px
         return uv, (0, 0)
 
     def _pixels_rendered(self, sim: Any) -> tuple[np.ndarray, tuple[int, ...]]:

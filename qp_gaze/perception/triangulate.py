@@ -37,6 +37,17 @@ def viewing_ray(camera: PinholeCamera, pose: Pose, uv: np.ndarray) -> tuple[np.n
     return np.asarray(p, float), np.asarray(R, float) @ camera.ray_local(np.asarray(uv, float))
 
 
+def _ray(camera: PinholeCamera, R: list, u: float, v: float) -> tuple[float, float, float]:
+    """Unit direction (world) of the ray through pixel (u, v), in scalars (R as nested lists)."""
+    a = (u - camera.cx) / camera.fx
+    b = (v - camera.cy) / camera.fy
+    n = math.sqrt(a * a + b * b + 1.0)
+    a, b, c = a / n, b / n, 1.0 / n
+    return (R[0][0] * a + R[0][1] * b + R[0][2] * c,
+            R[1][0] * a + R[1][1] * b + R[1][2] * c,
+            R[2][0] * a + R[2][1] * b + R[2][2] * c)
+
+
 def triangulate(
     cams: tuple[PinholeCamera, PinholeCamera],
     poses: tuple[Pose, Pose],
@@ -59,17 +70,23 @@ def triangulate(
         (point_w, residual_m): the midpoint of the closest points and the ray-to-ray distance,
         or None if a pixel is not finite, the rays are near-parallel or the point is behind a
         camera.
+
+    Computed in Python scalars (the module docstring's formulas; a handful of 3-vectors, for
+    which numpy calls cost more than the arithmetic).
     """
-    uv1 = np.asarray(uv1, float)
-    uv2 = np.asarray(uv2, float)
-    if not (np.all(np.isfinite(uv1)) and np.all(np.isfinite(uv2))):
+    u1, v1 = (float(x) for x in np.asarray(uv1, float).reshape(2))
+    u2, v2 = (float(x) for x in np.asarray(uv2, float).reshape(2))
+    if not all(math.isfinite(x) for x in (u1, v1, u2, v2)):
         return None
-    c1, d1 = viewing_ray(cams[0], poses[0], uv1)
-    c2, d2 = viewing_ray(cams[1], poses[1], uv2)
-    w = c1 - c2
-    b = float(d1 @ d2)
-    d = float(d1 @ w)
-    e = float(d2 @ w)
+    (R1, p1), (R2, p2) = poses
+    c1 = np.asarray(p1, float).tolist()
+    c2 = np.asarray(p2, float).tolist()
+    d1 = _ray(cams[0], np.asarray(R1, float).tolist(), u1, v1)
+    d2 = _ray(cams[1], np.asarray(R2, float).tolist(), u2, v2)
+    w = (c1[0] - c2[0], c1[1] - c2[1], c1[2] - c2[2])
+    b = d1[0] * d2[0] + d1[1] * d2[1] + d1[2] * d2[2]
+    d = d1[0] * w[0] + d1[1] * w[1] + d1[2] * w[2]
+    e = d2[0] * w[0] + d2[1] * w[1] + d2[2] * w[2]
     den = 1.0 - b * b
     if den <= math.sin(min_angle_rad) ** 2:
         return None
@@ -77,6 +94,7 @@ def triangulate(
     s2 = (e - b * d) / den
     if s1 <= min_range_m or s2 <= min_range_m:
         return None
-    x1 = c1 + s1 * d1
-    x2 = c2 + s2 * d2
-    return 0.5 * (x1 + x2), float(np.linalg.norm(x1 - x2))
+    x1 = [c1[i] + s1 * d1[i] for i in range(3)]
+    x2 = [c2[i] + s2 * d2[i] for i in range(3)]
+    mid = np.array([0.5 * (x1[i] + x2[i]) for i in range(3)])
+    return mid, math.dist(x1, x2)

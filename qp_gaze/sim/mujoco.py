@@ -35,6 +35,7 @@ import numpy as np
 from qp_gaze.sim.model_errors import ModelErrors, apply_model_errors
 
 FLIP = np.diag([1.0, -1.0, -1.0])  # MuJoCo camera frame (-z forward, +y up) <-> optical frame
+_FLIP_COLUMNS = np.diag(FLIP)  # R · FLIP negates R's last two columns
 STEP_TOL_S = 1e-9  # dt must be a whole number of physics steps within this
 
 
@@ -164,6 +165,7 @@ class MujocoSim:
         # its eyeball.
         self._ray_groups = np.array([1, 0, 1, 1, 1, 1], dtype=np.uint8)
         self._ray_geom = np.array([-1], dtype=np.int32)
+        self._cam_ids = {m.camera(i).name: i for i in range(m.ncam)}
 
         self.nonfinite_commands = 0
         self._steps = 0
@@ -235,7 +237,7 @@ class MujocoSim:
         """Whether the line of sight from ``camera`` to the target centre is free (MuJoCo ray
         cast against the scene, the robot's own geoms excepted)."""
         self._sync()
-        cam = self.model.camera(camera).id
+        cam = self._camera_id(camera)
         p = self.data.cam_xpos[cam]
         v = self.data.mocap_pos[self._mocap] - p
         self._ray_geom[0] = -1
@@ -315,9 +317,16 @@ class MujocoSim:
         """(R_wc, p_wc): world ← optical frame (OpenCV: +z forward, +x right, +y down) of the
         MuJoCo camera ``name`` at the current state."""
         self._sync()
-        cam = self.model.camera(name).id
-        R = self.data.cam_xmat[cam].reshape(3, 3) @ FLIP
+        cam = self._camera_id(name)
+        R = self.data.cam_xmat[cam].reshape(3, 3) * _FLIP_COLUMNS  # = xmat · FLIP
         return R, self.data.cam_xpos[cam].copy()
+
+    def _camera_id(self, name: str) -> int:
+        try:
+            return self._cam_ids[name]
+        except KeyError:
+            raise ValueError(f"no camera {name!r} in the scene (cameras: "
+                             f"{sorted(self._cam_ids)})") from None
 
     def render(self, camera: str, width: int = 640, height: int = 480,
                skybox: bool = True) -> np.ndarray:
