@@ -105,7 +105,7 @@ class Loop:
                 self._next_vision += self._vision_dt
         est = self.estimate = p.estimate(t)
         r_hat, rdot_hat = est.r, est.rdot
-        if np.all(np.isfinite(r_hat)) and np.all(np.isfinite(rdot_hat)):
+        if np.isfinite(r_hat).all() and np.isfinite(rdot_hat).all():
             self._last_r = r_hat
         else:  # never hand NaN to a controller: hold the last finite estimate
             self.stats.nonfinite_estimates += 1
@@ -116,22 +116,24 @@ class Loop:
         else:
             res = s.controller.step(self.q, r_hat, rdot_hat, t)
         qdot = res.qdot
-        if not np.all(np.isfinite(qdot)):
+        if not np.isfinite(qdot).all():
             self.stats.nonfinite_commands += 1
             qdot = np.zeros(m.nq)
         if res.status.startswith("fallback"):
             self.stats.fallbacks += 1
             reasons = self.stats.fallback_reasons
             reasons[res.status] = reasons.get(res.status, 0) + 1
-        violations = self._beyond_limits(qdot)
+        # how far each joint already is beyond a limit (negative: inside) [rad or m]
+        beyond = np.maximum(m.lower - self.q, self.q - m.upper)
+        excess_q = np.maximum(beyond, 0.0)
+        violations = self._count_beyond(qdot, excess_q)
         self.stats.limit_violations += violations
         # Safety layer, whatever the controller: never send a joint past its position or
         # velocity limit (the paper's pinv has no limits; here it stops at them).
         lb, ub = s.controller.velocity_bounds(self.q)
-        qdot = np.clip(qdot, lb, ub)
-        self.stats.sent_beyond_limits += self._beyond_limits(qdot)
-        self.stats.max_overshoot = max(self.stats.max_overshoot, float(np.max(np.maximum(
-            m.lower[:n] - self.q[:n], self.q[:n] - m.upper[:n]))))
+        qdot = np.minimum(np.maximum(qdot, lb), ub)  # = np.clip(qdot, lb, ub), cheaper
+        self.stats.sent_beyond_limits += self._count_beyond(qdot, excess_q)
+        self.stats.max_overshoot = max(self.stats.max_overshoot, float(beyond[:n].max()))
         self.stats.ticks += 1
         if self.keep_log:
             uv = self._ground_truth_pixels(r)
@@ -148,7 +150,8 @@ class Loop:
             # the disturbance obeys the same safety layer (it drives a real joint)
             head_qdot[i] = min(max(nod.velocity(self.q[i], t), lb[i]), ub[i])
         self.q[:n] = s.sim.step(head_qdot, self.dt)
-        self.q[n:] = np.clip(self.q[n:] + qdot[n:] * self.dt, m.lower[n:], m.upper[n:])
+        lv = self.q[n:] + qdot[n:] * self.dt
+        self.q[n:] = np.minimum(np.maximum(lv, m.lower[n:]), m.upper[n:])
         self.k += 1
 
     def _beyond_limits(self, qdot: np.ndarray) -> int:
@@ -156,10 +159,15 @@ class Loop:
         already beyond one (a servo overshoot, a disturbance), any further out than it is:
         pulling it back at the speed limit is not a violation."""
         m = self.s.model
+        excess_q = np.maximum(np.maximum(m.lower - self.q, self.q - m.upper), 0.0)
+        return self._count_beyond(qdot, excess_q)
+
+    def _count_beyond(self, qdot: np.ndarray, excess_q: np.ndarray) -> int:
+        """:meth:`_beyond_limits` given the current excess max(0, q beyond a limit)."""
+        m = self.s.model
         cmd = self.q + qdot * self.dt
         excess_cmd = np.maximum(m.lower - cmd, cmd - m.upper)
-        excess_q = np.maximum(np.maximum(m.lower - self.q, self.q - m.upper), 0.0)
-        return int(np.sum(excess_cmd > excess_q + VIOLATION_TOL))
+        return int(np.count_nonzero(excess_cmd > excess_q + VIOLATION_TOL))
 
     def _place_occluder(self, r: np.ndarray, t: float) -> None:
         """During the scenario's occlusion window, stand the occluder halfway between the wide

@@ -482,7 +482,11 @@ def write_mjcf(robot: Robot) -> str:
         f"<!-- The {robot.name} robot; open scene.xml for floor, lights and target. -->",
         f'<mujoco model="{robot.name}">',
         '  <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>',
-        '  <option timestep="0.002" integrator="implicitfast"/>',
+        # No geom of the robot, target or occluder collides (contype = conaffinity = 0), so
+        # the collision pass (a broad phase every physics step) can be skipped: contacts off.
+        '  <option timestep="0.002" integrator="implicitfast">',
+        '    <flag contact="disable"/>',
+        '  </option>',
         "  <default>",
         f'    <default class="{cls}">',
         '      <geom contype="0" conaffinity="0" group="1"/>',

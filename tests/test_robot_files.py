@@ -98,6 +98,20 @@ def test_head_xml_loads_standalone(models):
     assert m.nmocap == 0 and models.mj.nmocap == 2
 
 
+def test_contacts_are_off_and_nothing_could_collide(models):
+    """The scene disables the collision pass, which loses nothing: no two geoms of it could
+    collide anyway (every pair fails MuJoCo's contype/conaffinity test, or both are static)."""
+    m = models.mj
+    assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
+    assert m.npair == 0
+    for a in range(m.ngeom):
+        for b in range(a + 1, m.ngeom):
+            static = m.geom_bodyid[a] == 0 and m.geom_bodyid[b] == 0
+            compatible = (m.geom_contype[a] & m.geom_conaffinity[b]) or (
+                m.geom_contype[b] & m.geom_conaffinity[a])
+            assert static or not compatible, (m.geom(a).name, m.geom(b).name)
+
+
 def test_joint_names_and_order(models):
     assert models.joints == JOINTS[models.name]
     mj_names = [models.mj.joint(i).name for i in range(models.mj.njnt)]

@@ -21,6 +21,7 @@ independent of pinocchio), in the OpenCV optical convention (+z forward, +x righ
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 from pathlib import Path
@@ -37,6 +38,16 @@ from qp_gaze.sim.model_errors import ModelErrors, apply_model_errors
 FLIP = np.diag([1.0, -1.0, -1.0])  # MuJoCo camera frame (-z forward, +y up) <-> optical frame
 _FLIP_COLUMNS = np.diag(FLIP)  # R · FLIP negates R's last two columns
 STEP_TOL_S = 1e-9  # dt must be a whole number of physics steps within this
+
+
+def _span(idx: np.ndarray) -> slice | np.ndarray:
+    """The index array as a slice when it is a contiguous ascending run (numpy then indexes a
+    view instead of gathering — the per-tick reads and writes of ctrl, act and qpos), else
+    unchanged."""
+    idx = np.asarray(idx, dtype=int)
+    if idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
+        return slice(int(idx[0]), int(idx[0]) + idx.size)
+    return idx
 
 
 def _geom_names(m: mujoco.MjModel) -> set[str]:
@@ -133,6 +144,9 @@ class MujocoSim:
         self._lqadr, self._ldadr, self._lapos, self._lavel = ids(lk)
         self._act = m.actuator_actadr[self._apos].copy()
         self._lact = m.actuator_actadr[self._lapos].copy()
+        # what step() touches every tick, as slices where contiguous
+        self._qs, self._ps, self._vs, self._as = (
+            _span(self._qadr), _span(self._apos), _span(self._avel), _span(self._act))
         self._locked_q = np.array([self.locked[j] for j in lk], dtype=float)
         self._vel_lo = m.actuator_ctrlrange[self._avel, 0].copy()
         self._vel_hi = m.actuator_ctrlrange[self._avel, 1].copy()
@@ -178,7 +192,7 @@ class MujocoSim:
     @property
     def q(self) -> np.ndarray:
         """Measured head joint positions (true angle − zero offset), in ``joint_names`` order."""
-        return self.data.qpos[self._qadr] - self.joint_offset
+        return self.data.qpos[self._qs] - self.joint_offset
 
     @property
     def qvel(self) -> np.ndarray:
@@ -189,7 +203,7 @@ class MujocoSim:
     def setpoint(self) -> np.ndarray:
         """The servos' position set-points in measured coordinates [rad or m] (the
         activations of the ``<joint>_pos`` actuators minus the zero offsets)."""
-        return self.data.act[self._act] - self.joint_offset
+        return self.data.act[self._as] - self.joint_offset
 
     @property
     def time(self) -> float:
@@ -264,18 +278,19 @@ class MujocoSim:
         [rad/s or m/s]; returns the measured q. Non-finite entries of qdot are taken as 0 and
         counted."""
         qdot = np.array(qdot, dtype=float).reshape(len(self.joint_names))
-        bad = ~np.isfinite(qdot)
-        if bad.any():
+        if not math.isfinite(qdot @ qdot):  # some entry is NaN/inf (or |q̇| overflows)
+            bad = ~np.isfinite(qdot)
             self.nonfinite_commands += int(bad.sum())
             qdot[bad] = 0.0
         k = self._substeps(dt)
         m, d, h = self.model, self.data, self.h
-        d.ctrl[self._apos] = qdot  # MuJoCo ramps the set-points: act += q̇·h, clamped
+        d.ctrl[self._ps] = qdot  # MuJoCo ramps the set-points: act += q̇·h, clamped
         sp0 = self.setpoint
         end = sp0 + (k * h) * qdot
-        free = (end >= self._sp_lo) & (end <= self._sp_hi)
-        if free.all():  # no set-point meets a limit this tick: feed-forward q̇ throughout
-            d.ctrl[self._avel] = np.clip(qdot, self._vel_lo, self._vel_hi)
+        if (end >= self._sp_lo).all() and (end <= self._sp_hi).all():
+            # no set-point meets a limit this tick: feed-forward q̇ throughout (np.clip's
+            # min(max(·)), without its overhead)
+            d.ctrl[self._vs] = np.minimum(np.maximum(qdot, self._vel_lo), self._vel_hi)
             mujoco.mj_step(m, d, nstep=k)
         else:
             self._step_into_limits(qdot, sp0, k)

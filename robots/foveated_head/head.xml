@@ -2,7 +2,9 @@
 <!-- The foveated_head robot; open scene.xml for floor, lights and target. -->
 <mujoco model="foveated_head">
   <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
-  <option timestep="0.002" integrator="implicitfast"/>
+  <option timestep="0.002" integrator="implicitfast">
+    <flag contact="disable"/>
+  </option>
   <default>
     <default class="foveated_head_visual">
       <geom contype="0" conaffinity="0" group="1"/>

@@ -2,7 +2,9 @@
 <!-- The pan_tilt robot; open scene.xml for floor, lights and target. -->
 <mujoco model="pan_tilt">
   <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
-  <option timestep="0.002" integrator="implicitfast"/>
+  <option timestep="0.002" integrator="implicitfast">
+    <flag contact="disable"/>
+  </option>
   <default>
     <default class="pan_tilt_visual">
       <geom contype="0" conaffinity="0" group="1"/>
