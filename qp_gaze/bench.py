@@ -18,6 +18,7 @@ placo allows.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import platform
@@ -39,7 +40,7 @@ OVERRIDES = [
     "scenario.frequency_hz=0.1",
 ]
 VIOLATION_TOL = 1e-9
-QP_SOLVERS = ("osqp", "daqp", "proxsuite")
+QP_SOLVERS = ("osqp", "daqp", "proxsuite", "boxqp")
 
 
 def _cfg(extra: list[str] = ()):
@@ -96,6 +97,18 @@ def _floor_variant() -> _Variant:
         return None, True
 
     return _Variant("kinematics floor (FK + 2 tip Jacobians)", tick)
+
+
+def _chain_variant() -> _Variant:
+    """The same kinematics in the compiled kernel the soft QP tick uses."""
+    chain = build(_cfg(), mode="qp", sim="kinematic").controller._tick.chain
+    x, J = np.empty(6), np.empty((6, 9))
+
+    def tick(q, r, rdot, t):
+        chain.tips_jacobian(q, x, J)
+        return None, True
+
+    return _Variant("  same, compiled (qp_gaze.kernels.chain)", tick)
 
 
 def _placo_peer() -> tuple[_Variant, object]:
@@ -194,68 +207,77 @@ def run_variants(variants: list[_Variant], states: dict[str, np.ndarray], warmup
 
 
 def sections(states: dict[str, np.ndarray], solver: str, warmup: int) -> dict[str, float]:
-    """Median µs per section of the qp (soft) tick on ``solver``: kinematics, tasks, H/g
-    assembly (and bounds), the backend call (and, for OSQP, the compiled solve inside it),
-    and the rest (step's bookkeeping, clipping, result, integration)."""
-    from qp_gaze.controllers.base import clip_into_new
-    from qp_gaze.tasks import TickState
-
+    """Median µs per section of the qp (soft) tick on ``solver``: the compiled kinematics alone,
+    the compiled assembly (kinematics, tasks, H, g, bounds), the solve (for boxqp and OSQP's C
+    path, which solve inside the compiled call: assembly-and-solve minus the assembly; else the
+    backend call, and for OSQP through pybind the update + solve inside it), and the rest of the
+    tick (step's bookkeeping, clipping, result, q + q̇·dt)."""
     s = build(_cfg([f"controller.qp.solver={solver}"]), mode="qp", sim="kinematic")
-    c, m, dt = s.controller, s.model, s.controller.dt
+    c, dt = s.controller, s.controller.dt
+    k = c._tick
+    clock = time.perf_counter
+    inner: list[float] = []
     ext = getattr(c._stage1, "_ext", None)
-    inner = []
-    if ext is not None:  # time the compiled solve inside the backend call
-        raw = ext.solve
+    if ext is not None:  # time the pybind calls into OSQP inside the backend call
 
         class _Timed:
             def __getattr__(self, name):
                 return getattr(ext, name)
 
+            def update_data_vec(self, *a):
+                t0 = clock()
+                ext.update_data_vec(*a)
+                inner.append(clock() - t0)
+
+            def update_data_mat(self, **kw):
+                t0 = clock()
+                ext.update_data_mat(**kw)
+                inner[-1] += clock() - t0
+
             def solve(self):
-                t0 = time.perf_counter()
-                raw()
-                inner.append(time.perf_counter() - t0)
+                t0 = clock()
+                ext.solve()
+                inner[-1] += clock() - t0
 
         c._stage1._ext = _Timed()
-    clock = time.perf_counter
-    out: dict[str, list[float]] = {k: [] for k in ("kinematics", "tasks", "H/g + bounds",
-                                                   "solver call", "tick")}
-    n = len(states["t"])
-    for k in range(n):
-        if k == warmup:
-            for v in out.values():
+    keys = ("kinematics (compiled)", "assembly (kinematics, tasks, H, g, bounds)",
+            "solver call", "tick")
+    out: dict[str, list[float]] = {key: [] for key in keys}
+    for i in range(len(states["t"])):
+        if i == warmup:
+            for v in (*out.values(), inner):
                 v.clear()
-            inner.clear()
-        q = states["q"][k].copy()
-        r, rdot, t = states["r"][k], states["rdot"][k], float(states["t"][k])
+        q = states["q"][i].copy()
+        r, rdot, t = states["r"][i], states["rdot"][i], float(states["t"][i])
         t0 = clock()
-        m.update(q)
-        st = TickState(q=q, r=r, rdot=rdot, t=t)
-        x, J = m.tips_and_jacobian()
+        k.chain.tips_jacobian(q, k.x, k.J)
         t1 = clock()
-        b = s.tasks.gaze.velocity_into(x, r, rdot, c._b)
-        sel = s.tasks.secondary_select(m, st)
+        k.assemble(q, r, rdot, t)
         t2 = clock()
-        lb, ub = c._bounds(q)
-        H, g = c._soft_objective(J, b, s.tasks.gaze.weight, sel)
-        t3 = clock()
-        try:
-            qdot = c._stage1.solve(H, g, lb, ub)
-        except Exception:  # a failure is timed like a solve
-            qdot = np.zeros(m.nq)
+        if c._stage1 is None:  # compiled assembly-and-solve: minus the assembly, the solve
+            if c._osqp_c is not None:
+                k.solve_osqp(q, r, rdot, t, c._osqp_c)
+            else:
+                k.solve(q, r, rdot, t, c.settings.max_iter)
+            t3 = clock()
+            t3 -= t2 - t1
+        else:
+            with contextlib.suppress(Exception):  # a failure is timed like a solve
+                c._stage1.solve(k.H, k.g, k.lb, k.ub)
+            t3 = clock()
+        n_inner = len(inner)
         t4 = clock()
-        _ = q + clip_into_new(qdot, lb, ub) * dt
+        _ = q + c.step(q, r, rdot, t).qdot * dt
         t5 = clock()
-        for key, d in (("kinematics", t1 - t0), ("tasks", t2 - t1), ("H/g + bounds", t3 - t2),
-                       ("solver call", t4 - t3), ("tick", t5 - t0)):
+        del inner[n_inner:]  # keep one timing per tick: the section's own call
+        for key, d in zip(keys, (t1 - t0, t2 - t1, t3 - t2, t5 - t4), strict=True):
             out[key].append(d)
-    res = {k: float(np.median(v)) * 1e6 for k, v in out.items()}
+    res = {key: float(np.median(v)) * 1e6 for key, v in out.items()}
     if inner:
-        res["  of which compiled solve"] = float(np.median(inner)) * 1e6
-    # the whole tick of the real controller, for the overhead line
+        res["  of which OSQP's update + solve (pybind)"] = float(np.median(inner)) * 1e6
     res["overhead (step, result, clip, integration)"] = max(
-        0.0, res["tick"] - sum(res[k] for k in ("kinematics", "tasks", "H/g + bounds",
-                                                "solver call")))
+        0.0, res["tick"] - res["assembly (kinematics, tasks, H, g, bounds)"]
+        - res["solver call"])
     return res
 
 
@@ -286,7 +308,7 @@ def machine() -> dict[str, str]:
 
 def benchmark(ticks: int = 3000, warmup: int = 300) -> dict:
     states = record_states(ticks)
-    variants = [_floor_variant(), _controller_variant("pinv", "pinv")]
+    variants = [_floor_variant(), _chain_variant(), _controller_variant("pinv", "pinv")]
     variants += [_controller_variant(f"qp · {s}", "qp", [f"controller.qp.solver={s}"])
                  for s in QP_SOLVERS]
     variants.append(_controller_variant("placo mode (ours)", "placo"))

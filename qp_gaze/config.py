@@ -138,13 +138,23 @@ class LimitsConfig(_Strict):
 
 
 class QpSettings(_Strict):
-    solver: Literal["osqp", "daqp", "proxsuite"]
+    solver: Literal["osqp", "daqp", "proxsuite", "boxqp"]
     priority: Literal["soft", "strict"]
     damping: Annotated[float, Field(ge=0, le=1e3, allow_inf_nan=False)]
     eps_abs: Annotated[float, Field(gt=0, le=1e-2, allow_inf_nan=False)]
     eps_rel: Annotated[float, Field(ge=0, le=1e-2, allow_inf_nan=False)]
     max_iter: Annotated[int, Field(ge=1, le=1_000_000)]
     polishing: bool
+
+    @model_validator(mode="after")
+    def _boxqp(self) -> QpSettings:
+        if self.solver == "boxqp" and self.priority != "soft":
+            raise ValueError("solver boxqp solves bound-constrained QPs only; strict priority "
+                             "needs general constraints: use osqp, daqp or proxsuite")
+        if self.solver == "boxqp" and self.damping <= 0:
+            raise ValueError("solver boxqp needs damping > 0 (its Hessian must be positive "
+                             "definite)")
+        return self
 
 
 class PinvSettings(_Strict):

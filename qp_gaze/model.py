@@ -80,7 +80,8 @@ def augment_urdf(
 class HeadModel:
     """Kinematics of a head with virtual links: FK, tip Jacobians, limits, projection.
 
-    Call :meth:`update` with q once per tick; the accessors then read the cached kinematics.
+    Call :meth:`update` with q once per tick; the accessors then read the cached kinematics
+    (after :meth:`defer_update`, the first accessor runs the update).
     """
 
     def __init__(
@@ -196,6 +197,7 @@ class HeadModel:
         # products JᵀJ, Jᵀb then take the same code path and give the same bits.
         self._jac_buf = np.empty((3 * len(self.eyes), self.nq), order="F")
         self.q = self.rest.copy()
+        self._deferred: np.ndarray | None = None
         self.update(self.q)
 
     # ------------------------------------------------------------------ construction helpers
@@ -234,10 +236,21 @@ class HeadModel:
 
     def update(self, q: np.ndarray) -> None:
         """Forward kinematics and joint Jacobians at q (length :attr:`nq`)."""
+        self._deferred = None
         self.q = np.asarray(q, dtype=float)
         self._q_pin[self._iq] = self.q
         pin.computeJointJacobians(self.pin_model, self.pin_data, self._q_pin)
         pin.updateFramePlacements(self.pin_model, self.pin_data)
+
+    def defer_update(self, q: np.ndarray) -> None:
+        """Move the model to q (a copy) but run pinocchio only when an accessor needs it: the
+        compiled control tick computes its own kinematics, and most ticks nobody else asks."""
+        self.q = np.array(q, dtype=float)
+        self._deferred = self.q
+
+    def _sync(self) -> None:
+        if self._deferred is not None:
+            self.update(self._deferred)
 
     def tips_and_jacobian(self) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`tips` and :meth:`tips_jacobian` at the last :meth:`update`, written into two
@@ -245,6 +258,7 @@ class HeadModel:
 
         The arrays are overwritten by the next call; copy them to keep them.
         """
+        self._sync()
         x, J = self._tips_buf, self._jac_buf
         oMf, pm, pd, iv = self._oMf, self.pin_model, self.pin_data, self._iv
         for k, fid in enumerate(self._tip_fid):
@@ -252,17 +266,25 @@ class HeadModel:
             J[3 * k:3 * k + 3] = pin.getFrameJacobian(pm, pd, fid, _LWA)[:3, iv]
         return x, J
 
+    @property
+    def tip_frame_ids(self) -> list[int]:
+        """pinocchio frame ids of the virtual tips, in eye order."""
+        return list(self._tip_fid)
+
     def tip_position(self, eye: int) -> np.ndarray:
         """World position [m] of eye ``eye``'s virtual tip, x_vm."""
+        self._sync()
         return self.pin_data.oMf[self._tip_fid[eye]].translation.copy()
 
     def tip_jacobian(self, eye: int) -> np.ndarray:
         """∂x_vm/∂q (3 × nq), world-aligned."""
+        self._sync()
         J = pin.getFrameJacobian(self.pin_model, self.pin_data, self._tip_fid[eye], _LWA)
         return J[:3, self._iv]
 
     def tips(self) -> np.ndarray:
         """All tip positions stacked, shape (3·n_eyes,)."""
+        self._sync()
         x = np.empty(3 * len(self.eyes))
         for k, fid in enumerate(self._tip_fid):
             x[3 * k:3 * k + 3] = self._oMf[fid].translation
@@ -274,6 +296,7 @@ class HeadModel:
 
     def camera_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """(R_wc, p_wc): world ← optical frame of camera ``name``."""
+        self._sync()
         oMf = self.pin_data.oMf[self._cam_fid[name]]
         return oMf.rotation.copy(), oMf.translation.copy()
 

@@ -13,7 +13,7 @@ controller:
   rate_hz: 100.0         # control rate (the paper: 100 Hz)
   joint_weights: {}      # W: joint → weight (> 0; unlisted: 1). Heavier = moves less.
   qp:
-    solver: osqp         # osqp | daqp | proxsuite
+    solver: osqp         # osqp | daqp | proxsuite | boxqp (compiled active set, soft only)
     priority: soft       # soft: weighted sum | strict: secondary tasks inside the gaze optimum
     damping: 1.0e-6      # λ on ‖q̇‖²_W
     eps_abs: 1.0e-7

@@ -57,7 +57,7 @@ BAD = {
                       "greater than or equal to 0"),
     "unknown mode": ("controller: {mode: lqr}\n", "controller.mode", "'qp', 'pinv' or 'placo'"),
     "unknown solver": ("controller:\n  qp: {solver: gurobi}\n", "controller.qp.solver",
-                       "'osqp', 'daqp' or 'proxsuite'"),
+                       "'osqp', 'daqp', 'proxsuite' or 'boxqp'"),
     "unknown section": ("extras: {a: 1}\n", "extras", "unknown key; allowed here: controller"),
     "settle after end": ("run: {settle_s: 9, duration_s: 5}\n", "", "settle_s"),
     "nan gain": ("tasks:\n  gaze: {kp: .nan}\n", "tasks.gaze.kp", "finite number"),

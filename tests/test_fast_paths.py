@@ -43,6 +43,14 @@ LOOP_TICKS, RANDOM_TICKS = 150, 50
 TICKS = {"qp_strict_proxsuite": 110}
 VARIANTS = ["pinv", "placo"] + [f"qp_{p}_{s}" for p in ("soft", "strict")
                                  for s in ("osqp", "daqp", "proxsuite")]
+# OSQP is a first-order method: its q̇ is defined only to its tolerance, and a round-off change in
+# the problem (the compiled assembly differs from numpy's in the last bits) moves it within that
+# tolerance — up to 1e-3 rad/s along directions that only λ = 1e-6 weighs. Its fast path is
+# checked on the problem itself (test_compiled_assembly_is_the_reference_problem) and on the
+# optimality of its q̇ (test_osqp_fast_tick_is_as_optimal_as_the_reference).
+EXACT_VARIANTS = [v for v in VARIANTS if v != "qp_soft_osqp"]
+# the compiled box QP is exact, like DAQP: it must give DAQP's recorded q̇
+NEW_VARIANTS = {"qp_soft_boxqp": "qp_soft_daqp"}
 
 
 def _build(case: str, variant: str):
@@ -120,18 +128,81 @@ def reference():
         return dict(f)
 
 
-@pytest.mark.parametrize("variant", VARIANTS)
+def _states(reference, case):
+    return {k: reference[f"{case}/{k}"] for k in ("q", "r", "rdot", "t")}
+
+
+@pytest.mark.parametrize("variant", EXACT_VARIANTS + sorted(NEW_VARIANTS))
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_fast_tick_gives_the_reference_qdot(reference, case, variant):
-    states = {k: reference[f"{case}/{k}"] for k in ("q", "r", "rdot", "t")}
-    qdot, status = replay(case, variant, states)
-    ref = reference[f"{case}/{variant}/qdot"]
+    qdot, status = replay(case, variant, _states(reference, case))
+    recorded = NEW_VARIANTS.get(variant, variant)
+    ref = reference[f"{case}/{recorded}/qdot"]
     assert qdot.shape == ref.shape
     err = np.max(np.abs(qdot - ref), axis=1)
     assert np.max(err) <= TOL, (f"{case}/{variant}: tick {int(np.argmax(err))} differs by "
                                 f"{np.max(err):.3g}")
     assert np.array_equal(np.array([s == "solved" for s in status]),
-                          reference[f"{case}/{variant}/solved"])
+                          reference[f"{case}/{recorded}/solved"])
+
+
+def reference_problem(s, q, r, rdot, t):
+    """The soft QP as the reference path builds it: pinocchio kinematics, the tasks' rows,
+    normal equations."""
+    from qp_gaze.controllers.qp import _normal_equations
+    from qp_gaze.tasks import TickState
+
+    c, m = s.controller, s.model
+    m.update(q)
+    st = TickState(q=q, r=r, rdot=rdot, t=t)
+    rows = [s.tasks.gaze.rows(m, st), *s.tasks.secondary_rows(m, st)]
+    H, g = _normal_equations(rows, m.nq)
+    H += c.damping * np.diag(c.W)
+    lb, ub = c.velocity_bounds(q)
+    return H, g, lb, ub, m.tips(), m.tips_jacobian()
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_compiled_assembly_is_the_reference_problem(reference, case):
+    """Kinematics, tasks, H, g and bounds of the compiled tick against the reference path, on
+    every recorded state (limits active, every secondary task, far and hostile targets)."""
+    s = _build(case, "qp_soft_osqp")
+    k = s.controller._tick
+    st = _states(reference, case)
+    worst = 0.0
+    for q, r, rdot, t in zip(st["q"], st["r"], st["rdot"], st["t"], strict=True):
+        assert k.assemble(q, r, rdot, float(t)) == 0
+        H, g, lb, ub, x, J = reference_problem(s, q, r, rdot, float(t))
+        for fast, ref in ((k.H, H), (k.g, g), (k.lb, lb), (k.ub, ub), (k.x, x), (k.J, J)):
+            worst = max(worst, float(np.max(np.abs(fast - ref)) / (1.0 + np.max(np.abs(ref)))))
+    assert worst <= 1e-13
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_osqp_fast_tick_is_as_optimal_as_the_reference(reference, case):
+    """Measured on the reference problem: the fast OSQP tick's objective is within OSQP's
+    tolerance of the exact optimum (DAQP's recorded q̇), as the reference OSQP tick's was."""
+    st = _states(reference, case)
+    qdot, status = replay(case, "qp_soft_osqp", st)
+    assert np.array_equal(np.array([x == "solved" for x in status]),
+                          reference[f"{case}/qp_soft_osqp/solved"])
+    s = _build(case, "qp_soft_osqp")
+    ref, exact = reference[f"{case}/qp_soft_osqp/qdot"], reference[f"{case}/qp_soft_daqp/qdot"]
+    gap_fast, gap_ref = [], []
+    solved = reference[f"{case}/qp_soft_osqp/solved"] & reference[f"{case}/qp_soft_daqp/solved"]
+    for k, (q, r, rdot, t) in enumerate(zip(st["q"], st["r"], st["rdot"], st["t"], strict=True)):
+        H, g, lb, ub, _, _ = reference_problem(s, q, r, rdot, float(t))
+        assert np.all(qdot[k] >= lb) and np.all(qdot[k] <= ub)
+        if not solved[k]:  # a fallback tick: the same fallback, checked by status above
+            continue
+
+        def f(x, H=H, g=g):
+            return 0.5 * x @ H @ x + g @ x
+
+        scale = 1.0 + abs(f(exact[k]))
+        gap_fast.append((f(qdot[k]) - f(exact[k])) / scale)
+        gap_ref.append((f(ref[k]) - f(exact[k])) / scale)
+    assert max(gap_fast) <= 10 * max(gap_ref) + 1e-12, (max(gap_fast), max(gap_ref))
 
 
 def test_the_recorded_runs_exercise_the_bounds(reference):
@@ -150,3 +221,20 @@ if __name__ == "__main__":
     if "--record" in sys.argv:
         record()
         print(f"wrote {FIXTURE}")
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_osqp_c_api_path_is_the_pybind_path(reference, case, monkeypatch):
+    """The soft tick calls OSQP's C API from compiled code; through osqp's Python interface
+    the same solver, settings and problem give the same q̇ bit for bit."""
+    from qp_gaze.kernels import osqp_c
+
+    assert osqp_c.available() == (True, "")
+    st = _states(reference, case)
+    fast, fast_status = replay(case, "qp_soft_osqp", st)
+    assert _build(case, "qp_soft_osqp").controller._osqp_c is not None
+    monkeypatch.setattr(osqp_c, "available", lambda: (False, "test: pybind path"))
+    assert _build(case, "qp_soft_osqp").controller._osqp_c is None
+    pybind, pybind_status = replay(case, "qp_soft_osqp", st)
+    assert fast_status == pybind_status
+    assert np.array_equal(fast, pybind)

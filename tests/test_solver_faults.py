@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import osqp
 import pytest
 
 from qp_gaze.errors import NoSolutionFound
@@ -61,12 +62,33 @@ class _Flaky:
         return out
 
 
-@pytest.mark.parametrize("exc", [RuntimeError("segfault-like failure in the solver"),
-                                 NoSolutionFound("osqp", "primal infeasible"),
-                                 ValueError("bad matrix")],
-                         ids=["exception", "infeasible", "bad-data"])
+class _FlakyOsqpC:
+    """Wraps the compiled OSQP tick: on chosen calls it raises, or reports OSQP's
+    "maximum iterations reached" status (what the C solver says when it gives up)."""
+
+    def __init__(self, tick, fail_on: set[int], exc: Exception | None):
+        self.tick, self.fail_on, self.exc, self.calls = tick, fail_on, exc, 0
+
+    def __call__(self, *args):
+        self.calls += 1
+        mask, flag, status, finite = self.tick(*args)
+        if self.calls in self.fail_on:
+            if self.exc is not None:
+                raise self.exc
+            status = int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED)
+        return mask, flag, status, finite
+
+
+FAULTS = [RuntimeError("segfault-like failure in the solver"),
+          NoSolutionFound("osqp", "primal infeasible"), ValueError("bad matrix")]
+FAULT_IDS = ["exception", "infeasible", "bad-data"]
+
+
+@pytest.mark.parametrize("exc", FAULTS, ids=FAULT_IDS)
 def test_solver_fault_is_counted_logged_and_recovered_from(exc):
-    s = make_system(overrides=[*KINEMATIC, "run.duration_s=3"], mode="qp")
+    """A backend called from Python (DAQP) that raises on ten ticks."""
+    s = make_system(overrides=[*KINEMATIC, "run.duration_s=3", "controller.qp.solver=daqp"],
+                    mode="qp")
     ctrl = s.controller
     ctrl._stage1 = _Flaky(ctrl._stage1, set(range(50, 60)), exc)
     loop = _run(s, 200)
@@ -75,6 +97,25 @@ def test_solver_fault_is_counted_logged_and_recovered_from(exc):
     assert all(st.startswith("fallback") for st in statuses[49:59])
     assert type(exc).__name__ in statuses[49] or "no solution" in statuses[49]
     assert all(st == "solved" for st in statuses[59:])  # recovered on the next good solve
+    _check_safe(loop)
+
+
+@pytest.mark.parametrize("exc", [None, *FAULTS], ids=["max-iter", *FAULT_IDS])
+def test_compiled_osqp_fault_is_counted_logged_and_recovered_from(exc):
+    """OSQP called from the compiled tick: a failed status or an exception on ten ticks."""
+    s = make_system(overrides=[*KINEMATIC, "run.duration_s=3"], mode="qp")
+    ctrl = s.controller
+    assert ctrl._osqp_c is not None
+    ctrl._tick.solve_osqp = _FlakyOsqpC(ctrl._tick.solve_osqp, set(range(50, 60)), exc)
+    loop = _run(s, 200)
+    assert ctrl.fallbacks == 10
+    statuses = loop.log.status
+    assert all(st.startswith("fallback") for st in statuses[49:59])
+    if exc is None:
+        assert statuses[49] == "fallback: osqp found no solution: max iter reached (n=9)"
+    else:
+        assert type(exc).__name__ in statuses[49] and "holding" in statuses[49]
+    assert all(st == "solved" for st in statuses[59:])
     _check_safe(loop)
 
 

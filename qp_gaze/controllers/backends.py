@@ -47,6 +47,12 @@ class QpBackend(ABC):
         """Return x; raise :class:`NoSolutionFound` if the solver did not solve."""
 
 
+def osqp_settings(settings: SolverSettings) -> dict:
+    """The keyword arguments of ``osqp.OSQP.setup`` for ``settings`` (every OSQP path)."""
+    return dict(eps_abs=settings.eps_abs, eps_rel=settings.eps_rel, max_iter=settings.max_iter,
+                polishing=settings.polishing, warm_starting=True, verbose=False)
+
+
 def _csc_coordinates(M: sp.csc_matrix) -> tuple[np.ndarray, np.ndarray]:
     cols = np.repeat(np.arange(M.shape[1]), np.diff(M.indptr))
     return M.indices.copy(), cols
@@ -78,11 +84,8 @@ class OsqpBackend(QpBackend):
         self._l = np.empty(nb + m)
         self._u = np.empty(nb + m)
         self._solver = osqp.OSQP()
-        self._solver.setup(
-            P=P, q=np.zeros(n), A=A, l=-np.ones(nb + m), u=np.ones(nb + m),
-            eps_abs=settings.eps_abs, eps_rel=settings.eps_rel, max_iter=settings.max_iter,
-            polishing=settings.polishing, warm_starting=True, verbose=False,
-        )
+        self._solver.setup(P=P, q=np.zeros(n), A=A, l=-np.ones(nb + m), u=np.ones(nb + m),
+                           **osqp_settings(settings))
         self._solved = int(osqp.SolverStatus.OSQP_SOLVED)
         # The compiled solver under osqp.OSQP: its update/solve wrappers cost more than the
         # update itself (a ±OSQP_INFTY clip of l, u — a no-op here, every bound is finite — a

@@ -13,6 +13,10 @@ rows get exactly what stage 1 could give them.
 Without active bounds and without secondary tasks, strict gives the W-least-norm q̇ = J#ẋ of
 the pseudoinverse, and soft gives damped least squares with λ_pinv² = λ.
 
+Soft priority runs on a compiled tick (:mod:`qp_gaze.kernels.soft_tick`: kinematics, tasks, H, g and
+bounds in one call, then the backend; with ``boxqp`` the solve too). Strict priority runs on the
+plain numpy rows.
+
 The returned q̇ is projected onto the bounds (a no-op up to the solver's tolerance), so no limit
 is ever crossed; when a solver fails, a damped pseudoinverse clipped to the bounds is sent and
 counted in :attr:`QpController.fallbacks`.
@@ -20,12 +24,16 @@ counted in :attr:`QpController.fallbacks`.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
-from qp_gaze.controllers.backends import BACKENDS, SolverSettings
+from qp_gaze.controllers.backends import BACKENDS, SolverSettings, osqp_settings
 from qp_gaze.controllers.base import Controller, ControlResult, all_finite, clip_into_new
 from qp_gaze.controllers.pinv import weighted_pinv
 from qp_gaze.errors import NoSolutionFound
+from qp_gaze.kernels import box_qp, osqp_c
+from qp_gaze.kernels.soft_tick import BAD_Q, BAD_R, BAD_RDOT, SoftTick
 from qp_gaze.model import HeadModel
 from qp_gaze.tasks import TaskRows, TaskSet, TickState
 
@@ -33,6 +41,10 @@ from qp_gaze.tasks import TaskRows, TaskSet, TickState
 # leaves is decided by stage 2, so it must not bias the gaze rows.
 FALLBACK_DAMPING = 0.05  # λ_max and σ threshold of the fallback's damped pseudoinverse
 STAGE1_REGULARISATION = 1e-4
+
+
+_BOXQP_FAILURES = {box_qp.MAX_ITER_FAILED: "iteration limit", box_qp.NOT_CONVEX:
+                   "Hessian not positive definite", box_qp.INFEASIBLE: "bounds cross (lb > ub)"}
 
 
 def _normal_equations(rows: list[TaskRows], nq: int) -> tuple[np.ndarray, np.ndarray]:
@@ -46,7 +58,7 @@ def _normal_equations(rows: list[TaskRows], nq: int) -> tuple[np.ndarray, np.nda
 
 class QpController(Controller):
     """Args (YAML ``controller.qp``):
-    solver: ``osqp`` | ``daqp`` | ``proxsuite``.
+    solver: ``osqp`` | ``daqp`` | ``proxsuite`` | ``boxqp`` (compiled active set; soft only).
     priority: ``soft`` (weighted sum) | ``strict`` (secondary tasks inside the gaze optimum).
     damping: λ, weight of ‖q̇‖²_W.
     eps_abs, eps_rel, max_iter, polishing: solver tolerances (polishing: OSQP only).
@@ -59,52 +71,43 @@ class QpController(Controller):
                  damping: float, eps_abs: float, eps_rel: float, max_iter: int,
                  polishing: bool) -> None:
         super().__init__(model, tasks, dt, joint_weights)
-        if solver not in BACKENDS:
-            raise ValueError(f"unknown QP solver {solver!r}; allowed: {sorted(BACKENDS)}")
+        if solver not in BACKENDS and solver != "boxqp":
+            raise ValueError(f"unknown QP solver {solver!r}; allowed: "
+                             f"{sorted([*BACKENDS, 'boxqp'])}")
         if priority not in ("soft", "strict"):
             raise ValueError(f"priority must be 'soft' or 'strict', got {priority!r}")
+        if solver == "boxqp" and (priority != "soft" or damping <= 0):
+            raise ValueError("solver boxqp needs priority 'soft' and damping > 0")
         self.solver = solver
         self.priority = priority
         self.damping = damping
         self.settings = SolverSettings(eps_abs, eps_rel, max_iter, polishing)
         self.fallbacks = 0
         self.stage2_skipped = 0
+        self._tick = SoftTick(model, tasks, self.dt, self.W, damping) if priority == "soft" \
+            else None
         self.reset()
 
     def reset(self) -> None:
         """New solver workspaces (no warm start). The counters ``fallbacks`` and
         ``stage2_skipped`` are cumulative over the controller's life and are kept."""
         n, m = self.model.nq, 3 * len(self.model.eyes)
+        self._reg = np.diag(self.W)
+        self._osqp_c = None
+        if self.solver == "boxqp":
+            self._stage1 = self._stage2 = None
+            return
+        if self.solver == "osqp" and self.priority == "soft" and osqp_c.available()[0]:
+            # OSQP's C API straight from the compiled tick; the same solver and settings as
+            # the pybind backend, which stays for strict priority and other OSQP builds.
+            self._osqp_c = osqp_c.OsqpC(n, **osqp_settings(self.settings))
+            self._stage1 = self._stage2 = None
+            return
         backend = BACKENDS[self.solver]
         self._stage1 = backend(n, 0, self.settings)
         k = n - m  # dimension of the gaze task's null space
         self._stage2 = (backend(k, n, self.settings, box=False)
                         if self.priority == "strict" and k > 0 else None)
-        self._reg = np.diag(self.W)
-        # Soft priority's objective, assembled in place every tick (see _soft_objective).
-        self._H = np.empty((n, n))
-        self._Hdiag = self._H.reshape(-1)[:: n + 1]  # a view of H's diagonal
-        self._g = np.empty(n)
-        self._tmp = np.empty(n)
-        self._damp_diag = self.damping * self.W  # the diagonal of damping·diag(W), bit for bit
-
-    def _soft_objective(self, J: np.ndarray, b: np.ndarray, w_gaze: float,
-                        sel: list[tuple[np.ndarray, np.ndarray, float]]
-                        ) -> tuple[np.ndarray, np.ndarray]:
-        """H = w_g·JᵀJ + Σ wᵢSᵢᵀSᵢ + λ·diag(W), g = −w_g·Jᵀb − Σ wᵢSᵢᵀbᵢ for selection rows
-        (indices, b, w): JᵀJ once, the selection rows straight onto the diagonal — the same
-        floating-point operations, in the same order, as _normal_equations + λ·reg."""
-        H, Hd, g, tmp = self._H, self._Hdiag, self._g, self._tmp
-        np.matmul(J.T, J, out=H)
-        np.multiply(w_gaze, H, out=H)
-        np.matmul(J.T, b, out=tmp)
-        np.multiply(w_gaze, tmp, out=tmp)
-        np.subtract(0.0, tmp, out=g)
-        for idx, bs, w in sel:
-            np.add.at(Hd, idx, w)
-            np.subtract.at(g, idx, w * bs)
-        Hd += self._damp_diag
-        return H, g
 
     def _gaze_optimum(self, gaze: TaskRows, lb: np.ndarray, ub: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray, int]:
@@ -153,23 +156,57 @@ class QpController(Controller):
         z = self._stage2.solve(Hz * scale, gz * scale, None, None, Z, lb - qdot_p, ub - qdot_p)
         return qdot_p + Z @ z
 
-    def _solve(self, state: TickState) -> ControlResult:
-        if self.priority == "soft":
-            return self._solve_soft(state)
-        return self._solve_strict(state)
-
-    def _solve_soft(self, state: TickState) -> ControlResult:
-        lb, ub = self._bounds(state.q)
-        J, b = self._gaze(state)
-        sel = self.tasks.secondary_select(self.model, state)
-        H, g = self._soft_objective(J, b, self.tasks.gaze.weight, sel)
+    def step(self, q: np.ndarray, r: np.ndarray, rdot: np.ndarray, t: float) -> ControlResult:
+        """One control tick; soft priority on the compiled tick (the model's pinocchio update
+        is deferred to whoever reads it next), strict priority through :meth:`Controller.step`."""
+        if self._tick is None:
+            return super().step(q, r, rdot, t)
+        start = time.perf_counter()
+        k = self._tick
+        q, r, rdot = np.asarray(q, float), np.asarray(r, float), np.asarray(rdot, float)
+        oc = self._osqp_c
         try:
-            qdot = self._stage1.solve(H, g, lb, ub)
-            if not all_finite(qdot):
-                raise NoSolutionFound(self.solver, "non-finite solution")
-        except Exception as exc:  # any solver fault (status, exception): send the safe command
-            return self._fallback(J, b, lb, ub, exc)
-        return ControlResult(clip_into_new(qdot, lb, ub), "solved", self._stage1.iterations)
+            if oc is not None:
+                mask, flag, status, finite = k.solve_osqp(q, r, rdot, t, oc)
+            elif self._stage1 is None:
+                mask, code = k.solve(q, r, rdot, t, self.settings.max_iter)
+            else:
+                mask, code = k.assemble(q, r, rdot, t), 0
+        except Exception as exc:  # a fault in compiled code: the problem may be half-built
+            self.fallbacks += 1
+            return ControlResult(np.zeros(self.model.nq), f"fallback: {type(exc).__name__}: "
+                                 f"{exc}; holding", 0, time.perf_counter() - start)
+        if mask:
+            bad = [n for n, bit in (("q", BAD_Q), ("r", BAD_R), ("rdot", BAD_RDOT)) if mask & bit]
+            return ControlResult(np.zeros(self.model.nq), f"fallback: non-finite "
+                                 f"{', '.join(bad)}; holding", 0, time.perf_counter() - start)
+        self.model.defer_update(q)
+        if oc is not None:
+            if flag == 0 and status == osqp_c.OSQP_SOLVED and finite:
+                res = ControlResult(k.qdot.copy(), "solved", oc.iterations)
+            else:
+                why = (f"osqp exit flag {flag}" if flag else "non-finite solution" if
+                       status == osqp_c.OSQP_SOLVED else
+                       f"{oc.status_text(status)} (n={self.model.nq})")
+                res = self._fallback(k.J, k.b, k.lb, k.ub, NoSolutionFound("osqp", why))
+        elif self._stage1 is None:
+            res = (ControlResult(k.qdot.copy(), "solved", code) if code >= 0 else
+                   self._fallback(k.J, k.b, k.lb, k.ub,
+                                  NoSolutionFound("boxqp", _BOXQP_FAILURES[code])))
+        else:
+            try:
+                qdot = self._stage1.solve(k.H, k.g, k.lb, k.ub)
+                if not all_finite(qdot):
+                    raise NoSolutionFound(self.solver, "non-finite solution")
+                res = ControlResult(clip_into_new(qdot, k.lb, k.ub), "solved",
+                                    self._stage1.iterations)
+            except Exception as exc:  # any solver fault (status, exception): the safe command
+                res = self._fallback(k.J, k.b, k.lb, k.ub, exc)
+        res.solve_time_s = time.perf_counter() - start
+        return res
+
+    def _solve(self, state: TickState) -> ControlResult:
+        return self._solve_strict(state)
 
     def _fallback(self, J: np.ndarray, b: np.ndarray, lb: np.ndarray, ub: np.ndarray,
                   exc: Exception) -> ControlResult:

@@ -1,4 +1,4 @@
-# expect: controller.qp.solver | 'osqp', 'daqp' or 'proxsuite'
+# expect: controller.qp.solver | 'osqp', 'daqp', 'proxsuite' or 'boxqp'
 base: ../../tasks/default.yaml
 controller:
   qp: {solver: gurobi}

@@ -1,0 +1,149 @@
+"""Compiled forward kinematics of a head's kinematic tree: tip positions and their Jacobians.
+
+The per-tick path of the soft QP needs only x_vm (the virtual tips) and ∂x_vm/∂q. pinocchio gives
+them in ~5 µs, most of it Python-binding overhead; this kernel computes the same numbers in a
+fraction of a microsecond from a table extracted once from the pinocchio model (tested against
+pinocchio to 1e-12 in tests/test_kernels.py).
+
+Table (:class:`Chain`), one row per joint in pinocchio's order (parents first), then one row per
+tip frame:
+
+    rows_f[k] = [R (3×3, row-major), p (3), axis (3)]   placement in the parent row's frame [m]
+    rows_i[k] = [parent row (−1: world), kind (REVOLUTE | PRISMATIC | FIXED), column in q]
+
+The pose of row k in the world is  T_k = T_parent · placement_k · motion_k(q_col), with motion a
+rotation of q [rad] about ``axis`` (revolute), a translation of q [m] along it (prismatic), or
+nothing (fixed: the tip frames). The Jacobian column of joint j for a tip at p is
+a_j × (p − p_j) (revolute) or a_j (prismatic), a_j the joint axis in the world — world-aligned,
+as pinocchio's LOCAL_WORLD_ALIGNED.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from numba import njit
+
+REVOLUTE, PRISMATIC, FIXED = 0, 1, 2
+_KINDS = {"RX": (REVOLUTE, (1.0, 0.0, 0.0)), "RY": (REVOLUTE, (0.0, 1.0, 0.0)),
+          "RZ": (REVOLUTE, (0.0, 0.0, 1.0)), "PX": (PRISMATIC, (1.0, 0.0, 0.0)),
+          "PY": (PRISMATIC, (0.0, 1.0, 0.0)), "PZ": (PRISMATIC, (0.0, 0.0, 1.0))}
+
+
+@dataclass(frozen=True)
+class Chain:
+    """The kinematic table of one head (see the module docstring) and its pose buffer."""
+
+    rows_f: np.ndarray  # (n_rows, 15)
+    rows_i: np.ndarray  # (n_rows, 3) int64
+    n_tips: int
+    pose: np.ndarray  # (n_rows + 2, 12): world poses [R, p]; the last two rows are scratch
+
+    @classmethod
+    def from_pinocchio(cls, model: pin.Model, q_columns: dict[str, int],
+                       tip_frames: list[int]) -> Chain:
+        """Extract the table. ``q_columns``: joint name → column in q (every joint of the model);
+        ``tip_frames``: frame ids of the tips, in the order of the stacked x.
+
+        Raises ValueError for joints other than 1-DOF revolute or prismatic ones."""
+        rows_f, rows_i = [], []
+        for j in range(1, model.njoints):
+            short = model.joints[j].shortname().removeprefix("JointModel")
+            if short in _KINDS:
+                kind, axis = _KINDS[short]
+            elif short in ("RevoluteUnaligned", "PrismaticUnaligned"):
+                kind = REVOLUTE if short.startswith("Revolute") else PRISMATIC
+                axis = tuple(np.asarray(model.joints[j].extract().axis, float))
+            else:
+                raise ValueError(f"joint {model.names[j]!r} is a {short} joint; the compiled "
+                                 "kinematics handles 1-DOF revolute and prismatic joints")
+            M = model.jointPlacements[j]
+            rows_f.append(np.concatenate([M.rotation.reshape(-1), M.translation, axis]))
+            rows_i.append((model.parents[j] - 1, kind, q_columns[model.names[j]]))
+        for fid in tip_frames:
+            f = model.frames[fid]
+            M = f.placement
+            rows_f.append(np.concatenate([M.rotation.reshape(-1), M.translation, np.zeros(3)]))
+            rows_i.append((f.parentJoint - 1, FIXED, -1))
+        n = len(rows_f)
+        return cls(np.array(rows_f, float), np.array(rows_i, np.int64), len(tip_frames),
+                   np.zeros((n + 2, 12)))
+
+    def tips_jacobian(self, q: np.ndarray, x: np.ndarray, J: np.ndarray) -> None:
+        """x ← stacked tip positions [m], J ← their Jacobian (3·n_tips × nq), at q."""
+        tips_jacobian(q, self.rows_f, self.rows_i, self.pose, x, J)
+
+
+@njit(cache=True)
+def _compose(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """out = a·b for poses stored as [R (row-major), p]."""
+    for i in range(3):
+        a0, a1, a2 = a[3 * i], a[3 * i + 1], a[3 * i + 2]
+        for j in range(3):
+            out[3 * i + j] = a0 * b[j] + a1 * b[3 + j] + a2 * b[6 + j]
+        out[9 + i] = a0 * b[9] + a1 * b[10] + a2 * b[11] + a[9 + i]
+
+
+@njit(cache=True)
+def _motion(kind: int, axis: np.ndarray, s: float, out: np.ndarray) -> None:
+    """The joint's own motion by s [rad or m] as a pose (Rodrigues for revolute joints)."""
+    for i in range(12):
+        out[i] = 0.0
+    out[0] = out[4] = out[8] = 1.0
+    if kind == REVOLUTE:
+        c, sn = np.cos(s), np.sin(s)
+        v = 1.0 - c
+        x, y, z = axis[0], axis[1], axis[2]
+        out[0], out[1], out[2] = c + v * x * x, v * x * y - sn * z, v * x * z + sn * y
+        out[3], out[4], out[5] = v * x * y + sn * z, c + v * y * y, v * y * z - sn * x
+        out[6], out[7], out[8] = v * x * z - sn * y, v * y * z + sn * x, c + v * z * z
+    elif kind == PRISMATIC:
+        out[9], out[10], out[11] = axis[0] * s, axis[1] * s, axis[2] * s
+
+
+@njit(cache=True)
+def tips_jacobian(q: np.ndarray, rows_f: np.ndarray, rows_i: np.ndarray, pose: np.ndarray,
+                  x: np.ndarray, J: np.ndarray) -> None:
+    """See :meth:`Chain.tips_jacobian`; ``pose`` receives every row's world pose."""
+    n_rows = rows_f.shape[0]
+    motion, local = pose[n_rows], pose[n_rows + 1]
+    for k in range(n_rows):
+        parent, kind, col = rows_i[k, 0], rows_i[k, 1], rows_i[k, 2]
+        placement = rows_f[k, :12]
+        if parent < 0:
+            src = placement
+        else:
+            _compose(pose[parent], placement, local)
+            src = local
+        if kind == FIXED:
+            for i in range(12):
+                pose[k, i] = src[i]
+        else:
+            _motion(kind, rows_f[k, 12:15], q[col], motion)
+            _compose(src, motion, pose[k])
+    for i in range(J.shape[0]):
+        for j in range(J.shape[1]):
+            J[i, j] = 0.0
+    n_tips = x.shape[0] // 3
+    for e in range(n_tips):
+        k = n_rows - n_tips + e
+        px, py, pz = pose[k, 9], pose[k, 10], pose[k, 11]
+        x[3 * e], x[3 * e + 1], x[3 * e + 2] = px, py, pz
+        node = rows_i[k, 0]
+        while node >= 0:
+            kind, col = rows_i[node, 1], rows_i[node, 2]
+            if kind != FIXED:
+                R, ax = pose[node], rows_f[node, 12:15]
+                ax0 = R[0] * ax[0] + R[1] * ax[1] + R[2] * ax[2]
+                ax1 = R[3] * ax[0] + R[4] * ax[1] + R[5] * ax[2]
+                ax2 = R[6] * ax[0] + R[7] * ax[1] + R[8] * ax[2]
+                if kind == REVOLUTE:
+                    dx, dy, dz = px - R[9], py - R[10], pz - R[11]
+                    J[3 * e, col] = ax1 * dz - ax2 * dy
+                    J[3 * e + 1, col] = ax2 * dx - ax0 * dz
+                    J[3 * e + 2, col] = ax0 * dy - ax1 * dx
+                else:
+                    J[3 * e, col], J[3 * e + 1, col], J[3 * e + 2, col] = ax0, ax1, ax2
+            node = rows_i[node, 0]
