@@ -102,7 +102,6 @@ class OsqpC:
     """OSQP set up once for min ½xᵀPx + qᵀx, lb ≤ x ≤ ub (A = I), dense upper-triangular P.
 
     ``settings``: the keyword arguments of ``osqp.OSQP.setup`` (eps_abs, max_iter, ...).
-    Buffers the compiled tick fills: :attr:`px` (P's upper triangle, column by column).
     """
 
     def __init__(self, n: int, check: bool = True, **settings) -> None:
@@ -148,8 +147,6 @@ class OsqpC:
         self.info = np.ctypeslib.as_array((ctypes.c_int32 * 24).from_address(ptrs[2]))
         x_addr = ctypes.c_void_p.from_address(ptrs[1]).value
         self.x = np.ctypeslib.as_array((ctypes.c_double * n).from_address(x_addr))
-        self.px = np.empty(n * (n + 1) // 2)
-        self.nnz_p = len(self.px)
         # osqp_cleanup when this object goes away, or at exit (before module teardown)
         self._finalizer = weakref.finalize(self, _cleanup, self.solver)
 
@@ -212,7 +209,8 @@ def _check_info_layout() -> str:
     kw = dict(eps_abs=1e-7, eps_rel=0.0, max_iter=4000, polishing=False, verbose=False)
     c = OsqpC(n, check=False, **kw)
     try:
-        if solve_tick(c.solver, H, g, bounds, c.px, c.nnz_p) != 0:
+        px = np.empty(n * (n + 1) // 2)
+        if solve_tick(c.solver, H, g, bounds, px, len(px)) != 0:
             return "osqp_solve failed on the layout check"
         py = osqp.OSQP()
         py.setup(P=sp.csc_matrix(np.triu(H)), q=g, A=sp.csc_matrix(np.eye(n)), l=bounds[0],

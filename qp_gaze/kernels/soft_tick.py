@@ -32,6 +32,37 @@ from qp_gaze.tasks import TaskSet
 BAD_Q, BAD_R, BAD_RDOT = 1, 2, 4  # bits of the "non-finite input" mask
 
 
+def workspace_size(m: int, n: int) -> int:
+    """Floats in the workspace of an m-row gaze task on n variables (see :func:`views`)."""
+    return 2 * m + m * n + n * n + 4 * n + n * (n + 1) // 2 + (n + 2) * n
+
+
+@njit(cache=True)
+def views(ws: np.ndarray, m: int, n: int):
+    """The tick's arrays inside one workspace (one argument to pass instead of nine):
+    x (m), b (m), J (m × n), H (n × n), g (n), bounds (2 × n: lb; ub), qdot (n),
+    px (H's upper triangle for OSQP, n(n+1)/2), work (the box QP's, (n + 2) × n)."""
+    o = 0
+    x = ws[o:o + m]
+    o += m
+    b = ws[o:o + m]
+    o += m
+    J = ws[o:o + m * n].reshape((m, n))
+    o += m * n
+    H = ws[o:o + n * n].reshape((n, n))
+    o += n * n
+    g = ws[o:o + n]
+    o += n
+    bounds = ws[o:o + 2 * n].reshape((2, n))
+    o += 2 * n
+    qdot = ws[o:o + n]
+    o += n
+    px = ws[o:o + n * (n + 1) // 2]
+    o += n * (n + 1) // 2
+    work = ws[o:o + (n + 2) * n].reshape((n + 2, n))
+    return x, b, J, H, g, bounds, qdot, px, work
+
+
 @njit(cache=True)
 def _finite_mask(q: np.ndarray, r: np.ndarray, rdot: np.ndarray) -> int:
     mask = 0
@@ -55,22 +86,22 @@ def _add_row(H: np.ndarray, g: np.ndarray, i: int, b: float, w: float) -> None:
 
 
 @njit(cache=True)
-def assemble(q, r, rdot, p, const, tele_idx, tele_v, rows_f, rows_i, pose,
-             x, J, b, H, g, bounds) -> int:
-    """Fill x, J, b, H, g and bounds = [lb; ub] at q. Returns the non-finite-input mask (0: all
-    finite; nothing else is computed otherwise).
+def assemble(q, r, rdot, p, const, tele_idx, tele_v, rows_f, rows_i, pose, ws) -> int:
+    """Fill x, J, b, H, g and bounds = [lb; ub] (:func:`views` of ws) at q. Returns the
+    non-finite-input mask (0: all finite; nothing else is computed otherwise).
 
-    p = (t, dt, w_gaze, kp, nod_index (−1: off), kn, amplitude, ω, w_nod,
+    p = (t, dt, m, w_gaze, kp, nod_index (−1: off), kn, amplitude, ω, w_nod,
          limits_on, ka, threshold, w_limits, n_joints, w_posture, posture_gain, w_teleop);
     const = [lower; upper; v_max; λ·W; rest] (5 × nq).
     """
     mask = _finite_mask(q, r, rdot)
     if mask:
         return mask
-    (t, dt, w_gaze, kp, nod_i, kn, amp, omega, w_nod, limits_on, ka, thr, w_lim, n_joints,
+    (t, dt, m, w_gaze, kp, nod_i, kn, amp, omega, w_nod, limits_on, ka, thr, w_lim, n_joints,
      w_post, post_gain, w_tele) = p
+    n = q.shape[0]
+    x, b, J, H, g, bounds, _, _, _ = views(ws, m, n)
     tips_jacobian(q, rows_f, rows_i, pose, x, J)
-    m, n = J.shape
     for e in range(m // 3):
         for a in range(3):
             b[3 * e + a] = rdot[a] + kp * (r[a] - x[3 * e + a])
@@ -111,14 +142,14 @@ def assemble(q, r, rdot, p, const, tele_idx, tele_v, rows_f, rows_i, pose,
 
 
 @njit(cache=True)
-def assemble_and_solve(q, r, rdot, p, const, tele_idx, tele_v, rows_f, rows_i, pose,
-                       x, J, b, H, g, bounds, qdot, work, state, max_iter) -> tuple[int, int]:
+def assemble_and_solve(q, r, rdot, p, const, tele_idx, tele_v, rows_f, rows_i, pose, ws,
+                       state, max_iter) -> tuple[int, int]:
     """:func:`assemble`, then the box QP into qdot (clipped into the bounds). Returns (mask,
     iterations or a negative box_qp code)."""
-    mask = assemble(q, r, rdot, p, const, tele_idx, tele_v, rows_f, rows_i, pose,
-                    x, J, b, H, g, bounds)
+    mask = assemble(q, r, rdot, p, const, tele_idx, tele_v, rows_f, rows_i, pose, ws)
     if mask:
         return mask, 0
+    _, _, _, H, g, bounds, qdot, _, work = views(ws, p[2], q.shape[0])
     code = solve_box_qp(H, g, bounds[0], bounds[1], qdot, work, state, max_iter)
     for i in range(qdot.shape[0]):
         qdot[i] = min(max(qdot[i], bounds[0, i]), bounds[1, i])
@@ -126,16 +157,15 @@ def assemble_and_solve(q, r, rdot, p, const, tele_idx, tele_v, rows_f, rows_i, p
 
 
 @njit  # not cached: it calls OSQP through ctypes (see qp_gaze.kernels.osqp_c)
-def assemble_and_solve_osqp(q, r, rdot, p, const, tele_idx, tele_v, rows_f, rows_i, pose,
-                            x, J, b, H, g, bounds, solver, px, nnz_p, sol_x, info,
-                            qdot) -> tuple[int, int, int, bool]:
+def assemble_and_solve_osqp(q, r, rdot, p, const, tele_idx, tele_v, rows_f, rows_i, pose, ws,
+                            solver, sol_x, info) -> tuple[int, int, int, bool]:
     """:func:`assemble`, then OSQP's update + solve; qdot ← its solution clipped into the
     bounds. Returns (mask, OSQP's exit flag, its status_val, whether the solution is finite)."""
-    mask = assemble(q, r, rdot, p, const, tele_idx, tele_v, rows_f, rows_i, pose,
-                    x, J, b, H, g, bounds)
+    mask = assemble(q, r, rdot, p, const, tele_idx, tele_v, rows_f, rows_i, pose, ws)
     if mask:
         return mask, 0, 0, True
-    flag = osqp_c.solve_tick(solver, H, g, bounds, px, nnz_p)
+    _, _, _, H, g, bounds, qdot, px, _ = views(ws, p[2], q.shape[0])
+    flag = osqp_c.solve_tick(solver, H, g, bounds, px, px.shape[0])
     finite = True
     for i in range(qdot.shape[0]):
         v = sol_x[i]
@@ -162,20 +192,18 @@ class SoftTick:
         self._nod_index = model.index(tasks.nodding.joint)
         tele = tasks.teleop
         self._tele_idx = np.array([model.index(j) for j in tele.joints], dtype=np.int64)
-        self.x, self.b = np.empty(m), np.empty(m)
-        self.J = np.empty((m, n))
-        self.H, self.g = np.empty((n, n)), np.empty(n)
-        self.bounds = np.empty((2, n))
+        self._m = m
+        self.ws = np.zeros(workspace_size(m, n))
+        self.x, self.b, self.J, self.H, self.g, self.bounds, self.qdot, _, _ = views(
+            self.ws, m, n)
         self.lb, self.ub = self.bounds[0], self.bounds[1]
-        self.qdot = np.empty(n)
-        self._work = np.empty((n + 2, n))
         self._state = np.empty(n, np.int64)
 
     def _params(self, t: float) -> tuple:
         ts = self.tasks
         nod, lim, post = ts.nodding, ts.joint_limits, ts.posture
         tele = ts.teleop
-        return (float(t), self.dt, float(ts.gaze.weight), float(ts.gaze.kp),
+        return (float(t), self.dt, self._m, float(ts.gaze.weight), float(ts.gaze.kp),
                 self._nod_index if nod.mode == "secondary" else -1, float(nod.kn),
                 float(nod.amplitude_rad), 2.0 * math.pi * nod.frequency_hz, float(nod.weight),
                 bool(lim.enabled), float(lim.ka), float(lim.threshold), float(lim.weight),
@@ -190,8 +218,7 @@ class SoftTick:
         """Build this tick's problem; returns the non-finite-input mask (BAD_Q | BAD_R | ...)."""
         c = self.chain
         return assemble(q, r, rdot, self._params(t), self.const, self._tele_idx, self._tele_v(),
-                        c.rows_f, c.rows_i, c.pose, self.x, self.J, self.b, self.H, self.g,
-                        self.bounds)
+                        c.rows_f, c.rows_i, c.pose, self.ws)
 
     def solve_osqp(self, q: np.ndarray, r: np.ndarray, rdot: np.ndarray, t: float,
                    solver: osqp_c.OsqpC) -> tuple[int, int, int, bool]:
@@ -199,14 +226,12 @@ class SoftTick:
         c = self.chain
         return assemble_and_solve_osqp(
             q, r, rdot, self._params(t), self.const, self._tele_idx, self._tele_v(), c.rows_f,
-            c.rows_i, c.pose, self.x, self.J, self.b, self.H, self.g, self.bounds, solver.solver,
-            solver.px, solver.nnz_p, solver.x, solver.info, self.qdot)
+            c.rows_i, c.pose, self.ws, solver.solver, solver.x, solver.info)
 
     def solve(self, q: np.ndarray, r: np.ndarray, rdot: np.ndarray, t: float,
               max_iter: int) -> tuple[int, int]:
         """Build and solve with the compiled box QP; returns (mask, iterations or code < 0)."""
         c = self.chain
         return assemble_and_solve(q, r, rdot, self._params(t), self.const, self._tele_idx,
-                                  self._tele_v(), c.rows_f, c.rows_i, c.pose, self.x, self.J,
-                                  self.b, self.H, self.g, self.bounds, self.qdot, self._work,
+                                  self._tele_v(), c.rows_f, c.rows_i, c.pose, self.ws,
                                   self._state, max_iter)
