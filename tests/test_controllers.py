@@ -184,3 +184,15 @@ def test_pan_tilt_head_tracks_too():
     log = Loop(s).run()
     cam = s.model.cameras["camera"]
     assert np.hypot(log.uv[-1][0, 0] - cam.cx, log.uv[-1][0, 1] - cam.cy) < 0.1
+
+
+@pytest.mark.parametrize("solver", ["osqp", "boxqp"])
+def test_compiled_tick_refuses_wrong_shapes(solver):
+    """The compiled tick indexes without bounds checks: wrong shapes never reach it."""
+    s = make_system(overrides=[*KINEMATIC, f"controller.qp.solver={solver}"], mode="qp")
+    c, q = s.controller, s.q0
+    r, rdot = np.array([1.0, 0.0, 1.6]), np.zeros(3)
+    for args in ((q[:-1], r, rdot), (q, r[:2], rdot), (q, r, np.zeros((3, 1)))):
+        with pytest.raises(ValueError, match="shape"):
+            c.step(*args, 0.0)
+    assert c.step(q, r, rdot, 0.0).ok

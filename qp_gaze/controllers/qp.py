@@ -86,6 +86,7 @@ class QpController(Controller):
         self.stage2_skipped = 0
         self._tick = SoftTick(model, tasks, self.dt, self.W, damping) if priority == "soft" \
             else None
+        self._q_shape = (model.nq,)
         self.reset()
 
     def reset(self) -> None:
@@ -164,6 +165,10 @@ class QpController(Controller):
         start = time.perf_counter()
         k = self._tick
         q, r, rdot = np.asarray(q, float), np.asarray(r, float), np.asarray(rdot, float)
+        if q.shape != self._q_shape or r.shape != (3,) or rdot.shape != (3,):
+            # compiled code does not check bounds: refuse wrong shapes here
+            raise ValueError(f"step needs q of shape {self._q_shape}, r and rdot of shape "
+                             f"(3,); got {q.shape}, {r.shape}, {rdot.shape}")
         oc = self._osqp_c
         try:
             if oc is not None:
