@@ -88,6 +88,7 @@ class Loop:
         self._vision_dt = 1.0 / system.cfg.perception.rate_hz
         self._next_vision = 0.0
         self.estimate = None  # the perception's latest Estimate
+        system.perception.prepare(system.sim)  # rendered: start the parallel render worker
 
     @property
     def t(self) -> float:

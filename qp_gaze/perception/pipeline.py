@@ -44,15 +44,13 @@ from qp_gaze.config import PerceptionConfig
 from qp_gaze.errors import ConfigError
 from qp_gaze.model import HeadModel
 from qp_gaze.perception.filter import TargetFilter
-from qp_gaze.perception.segment import Blob, segment
+from qp_gaze.perception.segment import Blob, segment_tracked
 from qp_gaze.perception.triangulate import triangulate
+from qp_gaze.perception.worker import CameraWorker
 
 Mode = Literal["truth", "projected", "rendered"]
 Status = Literal["seen", "held", "predicted", "lost", "truth"]
 _NAN2 = np.full((2, 2), np.nan)
-
-
-ROI_MIN_PX = 40  # half-size of the smallest tracking window [px]
 
 
 def project_inside(camera: PinholeCamera, R: np.ndarray, p: np.ndarray,
@@ -158,6 +156,8 @@ class Perception:
         self.cameras: tuple[str, ...] = wides if mode != "truth" else ()
         self.intrinsics: tuple[PinholeCamera, ...] = tuple(model.cameras[c] for c in self.cameras)
         self.rest_point = self._rest_point(model)
+        self._worker: CameraWorker | None = None  # renders self.cameras[0] (see prepare)
+        self._worker_sim: Any = None
         self.reset()
 
     @classmethod
@@ -195,6 +195,34 @@ class Perception:
         self._last_bbox: list[tuple[int, int, int, int] | None] = [None, None]
         self._residual = float("nan")
         self.last_observation: Observation | None = None
+
+    # ------------------------------------------------------------------ parallel rendering
+
+    def prepare(self, sim: Any) -> None:
+        """Get ready to observe ``sim``: in rendered mode with a sim that can be mirrored
+        (``render_state``, i.e. MuJoCo), start a worker process that renders and segments the
+        first wide camera while this process does the second — the same pixels and blobs,
+        in about half the time on two cores (:mod:`~qp_gaze.perception.worker`). Nothing in
+        the other modes; frames of another sim are rendered here, both cameras.
+
+        Raises:
+            RuntimeError: the worker did not start.
+        """
+        if self.mode != "rendered" or not callable(getattr(sim, "render_state", None)):
+            return
+        if self._worker is not None and self._worker.alive and self._worker_sim is sim:
+            return
+        self.close()
+        cam = self.intrinsics[0]
+        self._worker = CameraWorker(sim.model, self.cameras[0], cam.width, cam.height,
+                                    self.hsv_low, self.hsv_high, self.min_blob_px)
+        self._worker_sim = sim
+
+    def close(self) -> None:
+        """Stop the render worker, if any (rendering then happens here; idempotent)."""
+        if self._worker is not None:
+            self._worker.close()
+        self._worker, self._worker_sim = None, None
 
     # ------------------------------------------------------------------ vision frame
 
@@ -297,37 +325,25 @@ class Perception:
                               "projected")
         uv = _NAN2.copy()
         counts = [0, 0]
+        worker = self._worker
+        parallel = worker is not None and worker.alive and self._worker_sim is sim
+        if parallel:  # camera 0 in the worker, meanwhile camera 1 here
+            worker.submit(sim.render_state(), self._last_bbox[0])
+        blobs: list[Blob | None] = [None, None]
         for i, (name, cam) in enumerate(zip(self.cameras, self.intrinsics, strict=True)):
+            if i == 0 and parallel:
+                continue
             image = sim.render(name, cam.width, cam.height, skybox=False)
-            blob = self._segment_tracked(i, image)
+            blobs[i] = segment_tracked(image, self._last_bbox[i], self.hsv_low, self.hsv_high,
+                                       self.min_blob_px)
+        if parallel:
+            blobs[0] = worker.result()[0]
+        for i, blob in enumerate(blobs):
             self._last_bbox[i] = blob.bbox if blob is not None else None
             if blob is not None:
                 uv[i] = blob.uv
                 counts[i] = blob.pixel_count
         return uv, tuple(counts)
-
-    def _segment_tracked(self, i: int, image: np.ndarray) -> Blob | None:
-        """Segment inside a window around last frame's blob (4× its size, ≥ ROI_MIN_PX); the
-        whole image when there was none or the blob touches the window's border (it may be cut
-        or the target may have moved out of it)."""
-        box = self._last_bbox[i]
-        if box is not None:
-            c0, r0, c1, r1 = box
-            half = max(ROI_MIN_PX, 2 * max(c1 - c0 + 1, r1 - r0 + 1))
-            cu, cv = (c0 + c1) // 2, (r0 + r1) // 2
-            h, w = image.shape[:2]
-            x0, y0 = max(cu - half, 0), max(cv - half, 0)
-            x1, y1 = min(cu + half + 1, w), min(cv + half + 1, h)
-            blob = segment(image[y0:y1, x0:x1], self.hsv_low, self.hsv_high, self.min_blob_px)
-            if blob is not None:
-                b0, b1, b2, b3 = blob.bbox
-                inner = ((b0 > 0 or x0 == 0) and (b1 > 0 or y0 == 0)
-                         and (b2 < x1 - x0 - 1 or x1 == w) and (b3 < y1 - y0 - 1 or y1 == h))
-                if inner:
-                    return Blob(uv=blob.uv + np.array([x0, y0], float),
-                                pixel_count=blob.pixel_count,
-                                bbox=(b0 + x0, b1 + y0, b2 + x0, b3 + y0))
-        return segment(image, self.hsv_low, self.hsv_high, self.min_blob_px)
 
     # ------------------------------------------------------------------ control-rate readout
 

@@ -34,6 +34,7 @@ import numpy as np
 from scipy import ndimage
 
 _EIGHT = np.ones((3, 3), dtype=bool)
+ROI_MIN_PX = 40  # half-size of the smallest tracking window [px]
 
 
 @dataclass(frozen=True)
@@ -143,3 +144,33 @@ def segment(
     uv = np.array([bc.mean() + 0.5, br.mean() + 0.5])
     bbox = (int(bc.min()), int(br.min()), int(bc.max()), int(br.max()))
     return Blob(uv=uv, pixel_count=count, bbox=bbox)
+
+
+def segment_tracked(
+    image: np.ndarray,
+    last_bbox: tuple[int, int, int, int] | None,
+    hsv_low: Sequence[float],
+    hsv_high: Sequence[float],
+    min_blob_px: int,
+) -> Blob | None:
+    """:func:`segment` inside a window around last frame's blob ``last_bbox`` (4× its size,
+    half-size ≥ ROI_MIN_PX); the whole image when there was none or the blob touches the
+    window's border (it may be cut, or the target may have moved out of it). Coordinates of the
+    result are the whole image's."""
+    if last_bbox is not None:
+        c0, r0, c1, r1 = last_bbox
+        half = max(ROI_MIN_PX, 2 * max(c1 - c0 + 1, r1 - r0 + 1))
+        cu, cv = (c0 + c1) // 2, (r0 + r1) // 2
+        h, w = image.shape[:2]
+        x0, y0 = max(cu - half, 0), max(cv - half, 0)
+        x1, y1 = min(cu + half + 1, w), min(cv + half + 1, h)
+        blob = segment(image[y0:y1, x0:x1], hsv_low, hsv_high, min_blob_px)
+        if blob is not None:
+            b0, b1, b2, b3 = blob.bbox
+            inner = ((b0 > 0 or x0 == 0) and (b1 > 0 or y0 == 0)
+                     and (b2 < x1 - x0 - 1 or x1 == w) and (b3 < y1 - y0 - 1 or y1 == h))
+            if inner:
+                return Blob(uv=blob.uv + np.array([x0, y0], float),
+                            pixel_count=blob.pixel_count,
+                            bbox=(b0 + x0, b1 + y0, b2 + x0, b3 + y0))
+    return segment(image, hsv_low, hsv_high, min_blob_px)

@@ -54,6 +54,36 @@ def _geom_names(m: mujoco.MjModel) -> set[str]:
     return {m.geom(i).name for i in range(m.ngeom)}
 
 
+def update_derived(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    """Positions derived from qpos and the mocap bodies (bodies, geoms, cameras, lights): what
+    camera poses, ray casts and rendering read."""
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    mujoco.mj_camlight(model, data)
+
+
+def make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
+    """An offscreen renderer of width × height [px] without shadows, reflections or
+    multisampling (enlarges the model's offscreen buffer if needed)."""
+    vis = model.vis
+    vis.global_.offwidth = max(vis.global_.offwidth, width)
+    vis.global_.offheight = max(vis.global_.offheight, height)
+    vis.quality.offsamples = 0
+    renderer = mujoco.Renderer(model, height=height, width=width)
+    flags = renderer.scene.flags
+    flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+    flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+    return renderer
+
+
+def render_camera(renderer: mujoco.Renderer, data: mujoco.MjData, camera: str,
+                  skybox: bool) -> np.ndarray:
+    """RGB image (height × width × 3, uint8) of ``camera`` at data's derived positions."""
+    renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = int(skybox)
+    renderer.update_scene(data, camera=camera)
+    return renderer.render()
+
+
 class MujocoSim:
     """Args:
     mjcf_path: the scene (robot + mocap ``target``), e.g. robots/foveated_head/scene.xml.
@@ -323,10 +353,14 @@ class MujocoSim:
 
     def _sync(self) -> None:
         if self._stale:
-            mujoco.mj_kinematics(self.model, self.data)
-            mujoco.mj_comPos(self.model, self.data)
-            mujoco.mj_camlight(self.model, self.data)
+            update_derived(self.model, self.data)
             self._stale = False
+
+    def render_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Copies of what a rendered image depends on: (qpos, mocap_pos, mocap_quat) — a
+        process mirroring this sim (same model) renders the same pixels from them."""
+        d = self.data
+        return d.qpos.copy(), d.mocap_pos.copy(), d.mocap_quat.copy()
 
     def camera_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """(R_wc, p_wc): world ← optical frame (OpenCV: +z forward, +x right, +y down) of the
@@ -352,18 +386,8 @@ class MujocoSim:
         key = (int(width), int(height))
         renderer = self._renderers.get(key)
         if renderer is None:
-            vis = self.model.vis
-            vis.global_.offwidth = max(vis.global_.offwidth, key[0])
-            vis.global_.offheight = max(vis.global_.offheight, key[1])
-            vis.quality.offsamples = 0
-            renderer = mujoco.Renderer(self.model, height=key[1], width=key[0])
-            flags = renderer.scene.flags
-            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-            self._renderers[key] = renderer
-        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = int(skybox)
-        renderer.update_scene(self.data, camera=camera)
-        return renderer.render()
+            renderer = self._renderers[key] = make_renderer(self.model, *key)
+        return render_camera(renderer, self.data, camera, skybox)
 
     def close(self) -> None:
         for renderer in self._renderers.values():

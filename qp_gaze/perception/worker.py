@@ -1,0 +1,187 @@
+"""One wide camera rendered and segmented in a worker process, in parallel with the other.
+
+A 640 × 480 image costs ≈ 10 ms of CPU on a software renderer (llvmpipe), and MuJoCo's
+``Renderer`` holds the GIL, so two cameras rendered in one process take twice that even on two
+cores. :class:`CameraWorker` starts ``python -m qp_gaze.perception._worker_main`` with a copy of
+the sim's ``MjModel`` (model errors included); per frame it is sent what an image depends on —
+``sim.render_state()``: qpos and the mocap bodies (target, occluder) — and last frame's blob box,
+and it answers with the blob of :func:`~qp_gaze.perception.segment.segment_tracked` on its own
+render: the same pixels and the same blob as rendering in this process (tested bit for bit).
+
+Lifetime: :meth:`CameraWorker.close` (also when the worker is garbage-collected, and at exit)
+stops the process; a worker whose parent dies sees its socket close and exits. At most
+:data:`MAX_WORKERS` run at once: starting another closes the oldest, whose perception then
+renders both cameras itself (the same pixels, only slower).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import traceback
+import weakref
+from collections.abc import Sequence
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from qp_gaze.perception.segment import Blob, segment_tracked
+
+MAX_WORKERS = 2  # live worker processes at most (each holds a renderer and a model copy)
+START_TIMEOUT_S = 120.0  # for the worker to import, copy the model and make its GL context
+FRAME_TIMEOUT_S = 60.0  # for one rendered and segmented frame
+_live: list[weakref.ref[CameraWorker]] = []
+
+
+def _running() -> list[CameraWorker]:
+    """The workers started here that are still running, oldest first."""
+    return [w for w in (ref() for ref in _live) if w is not None and w.alive]
+
+
+def _shutdown(proc: subprocess.Popen, conn: Connection) -> None:
+    """Stop a worker: ask it to exit, then kill it if it does not within 5 s."""
+    with contextlib.suppress(OSError, ValueError):  # already gone, or closed
+        conn.send(None)
+    try:
+        proc.wait(timeout=5.0)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+    conn.close()
+
+
+class CameraWorker:
+    """Renders and segments ``camera`` of a MuJoCo model in a separate process.
+
+    Args:
+        model: the sim's ``MjModel`` (copied to the worker as it is now).
+        camera: the camera's name; width, height: image size [px].
+        hsv_low, hsv_high, min_blob_px: the segmentation (see
+            :func:`~qp_gaze.perception.segment.segment`).
+
+    Raises:
+        RuntimeError: the worker did not start (its error is in the message).
+    """
+
+    def __init__(self, model: Any, camera: str, width: int, height: int,
+                 hsv_low: Sequence[float], hsv_high: Sequence[float], min_blob_px: int) -> None:
+        while len(running := _running()) >= MAX_WORKERS:
+            running[0].close()  # the oldest
+        ours, theirs = socket.socketpair()
+        env = dict(os.environ)
+        env.setdefault("MUJOCO_GL", "egl")
+        root = str(Path(__file__).resolve().parents[2])  # the directory holding qp_gaze/
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "qp_gaze.perception._worker_main", str(theirs.fileno())],
+                pass_fds=(theirs.fileno(),), env=env, stdin=subprocess.DEVNULL)
+        finally:
+            theirs.close()
+        self._conn = Connection(ours.detach())
+        self._finalizer = weakref.finalize(self, _shutdown, self._proc, self._conn)
+        _live[:] = [weakref.ref(w) for w in _running()] + [weakref.ref(self)]
+        self.camera = camera
+        self._pending = False
+        self._conn.send({"model": model, "camera": camera, "width": int(width),
+                         "height": int(height), "hsv_low": tuple(hsv_low),
+                         "hsv_high": tuple(hsv_high), "min_blob_px": int(min_blob_px)})
+        self._reply(START_TIMEOUT_S, "start")
+
+    @property
+    def alive(self) -> bool:
+        """Whether the worker process is running and not closed."""
+        return self._finalizer.alive and self._proc.poll() is None
+
+    @property
+    def pid(self) -> int:
+        return self._proc.pid
+
+    def submit(self, state: tuple[np.ndarray, np.ndarray, np.ndarray],
+               last_bbox: tuple[int, int, int, int] | None, image: bool = False) -> None:
+        """Start a frame: ``state`` from ``sim.render_state()``, the tracking window's blob box
+        of last frame (None: the whole image); ``image``: also send the rendered image back."""
+        if not self.alive:
+            raise RuntimeError(f"the render worker of {self.camera!r} is closed")
+        if self._pending:
+            raise RuntimeError("submit before the previous frame's result was collected")
+        self._conn.send(("frame", *state, last_bbox, bool(image)))
+        self._pending = True
+
+    def result(self) -> tuple[Blob | None, np.ndarray | None]:
+        """(blob or None, image if asked for) of the submitted frame."""
+        if not self._pending:
+            raise RuntimeError("result without a submitted frame")
+        self._pending = False
+        return self._reply(FRAME_TIMEOUT_S, "frame")
+
+    def _reply(self, timeout_s: float, what: str) -> Any:
+        try:
+            if not self._conn.poll(timeout_s):
+                raise RuntimeError(f"render worker of {self.camera!r}: no {what} reply within "
+                                   f"{timeout_s:g} s")
+            kind, payload = self._conn.recv()
+        except (EOFError, OSError):
+            self.close()
+            raise RuntimeError(f"render worker of {self.camera!r} exited (code "
+                               f"{self._proc.returncode}) during its {what}") from None
+        if kind == "error":
+            self.close()
+            raise RuntimeError(f"render worker of {self.camera!r} failed: {payload}")
+        return payload
+
+    def close(self) -> None:
+        """Stop the worker process (idempotent)."""
+        self._pending = False
+        self._finalizer()
+
+
+# --------------------------------------------------------------------------- the worker side
+
+
+def _serve(conn: Connection) -> None:
+    """The worker's loop: setup message, then frames until None or the socket closes."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import mujoco
+
+    from qp_gaze.sim.mujoco import make_renderer, render_camera, update_derived
+
+    try:
+        setup = conn.recv()
+        model = setup["model"]
+        data = mujoco.MjData(model)
+        renderer = make_renderer(model, setup["width"], setup["height"])
+        camera, hsv = setup["camera"], (setup["hsv_low"], setup["hsv_high"])
+        model.camera(camera)  # an unknown camera fails here, with its name
+    except Exception:  # any setup failure goes to the parent
+        conn.send(("error", traceback.format_exc(limit=3)))
+        return
+    conn.send(("ready", None))
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return  # the parent is gone
+        if msg is None:
+            return
+        try:
+            _, qpos, mocap_pos, mocap_quat, last_bbox, want_image = msg
+            data.qpos[:], data.mocap_pos[:], data.mocap_quat[:] = qpos, mocap_pos, mocap_quat
+            update_derived(model, data)
+            image = render_camera(renderer, data, camera, skybox=False)
+            blob = segment_tracked(image, last_bbox, *hsv, setup["min_blob_px"])
+            conn.send(("ok", (blob, image if want_image else None)))
+        except Exception:  # reported to the parent; keep serving
+            conn.send(("error", traceback.format_exc(limit=3)))
+
+
+def main(fd: int) -> None:
+    """Entry of the worker process (``python -m qp_gaze.perception._worker_main FD``)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
+    _serve(Connection(fd))
