@@ -2,11 +2,12 @@
 
 A 640 × 480 image costs ≈ 10 ms of CPU on a software renderer (llvmpipe), and MuJoCo's
 ``Renderer`` holds the GIL, so two cameras rendered in one process take twice that even on two
-cores. :class:`CameraWorker` starts ``python -m qp_gaze.perception._worker_main`` with a copy of
-the sim's ``MjModel`` (model errors included); per frame it is sent what an image depends on —
-``sim.render_state()``: qpos and the mocap bodies (target, occluder) — and last frame's blob box,
-and it answers with the blob of :func:`~qp_gaze.perception.segment.segment_tracked` on its own
-render: the same pixels and the same blob as rendering in this process (tested bit for bit).
+cores. :class:`CameraWorker` starts a process (:mod:`qp_gaze.perception._worker_main`, which
+imports no more than it needs: mujoco, numpy, scipy) with a copy of the sim's ``MjModel``
+(model errors included). Per frame it is sent what an image depends on —
+``sim.render_state()``: qpos and the mocap bodies (target, occluder) — and last frame's blob
+box, and it answers with the blob of :func:`~qp_gaze.perception.segment.segment_tracked` on its
+own render: the same pixels and the same blob as rendering in this process (tested bit for bit).
 
 Lifetime: :meth:`CameraWorker.close` (also when the worker is garbage-collected, and at exit)
 stops the process; a worker whose parent dies sees its socket close and exits. At most
@@ -18,11 +19,9 @@ from __future__ import annotations
 
 import contextlib
 import os
-import signal
 import socket
 import subprocess
 import sys
-import traceback
 import weakref
 from collections.abc import Sequence
 from multiprocessing.connection import Connection
@@ -31,11 +30,12 @@ from typing import Any
 
 import numpy as np
 
-from qp_gaze.perception.segment import Blob, segment_tracked
+from qp_gaze.perception.segment import Blob
 
 MAX_WORKERS = 2  # live worker processes at most (each holds a renderer and a model copy)
 START_TIMEOUT_S = 120.0  # for the worker to import, copy the model and make its GL context
 FRAME_TIMEOUT_S = 60.0  # for one rendered and segmented frame
+_WORKER_MAIN = Path(__file__).resolve().with_name("_worker_main.py")
 _live: list[weakref.ref[CameraWorker]] = []
 
 
@@ -76,11 +76,9 @@ class CameraWorker:
         ours, theirs = socket.socketpair()
         env = dict(os.environ)
         env.setdefault("MUJOCO_GL", "egl")
-        root = str(Path(__file__).resolve().parents[2])  # the directory holding qp_gaze/
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
         try:
             self._proc = subprocess.Popen(
-                [sys.executable, "-m", "qp_gaze.perception._worker_main", str(theirs.fileno())],
+                [sys.executable, str(_WORKER_MAIN), str(theirs.fileno())],
                 pass_fds=(theirs.fileno(),), env=env, stdin=subprocess.DEVNULL)
         finally:
             theirs.close()
@@ -119,7 +117,11 @@ class CameraWorker:
         if not self._pending:
             raise RuntimeError("result without a submitted frame")
         self._pending = False
-        return self._reply(FRAME_TIMEOUT_S, "frame")
+        plain, image = self._reply(FRAME_TIMEOUT_S, "frame")
+        if plain is None:
+            return None, image
+        u, v, count, bbox = plain
+        return Blob(uv=np.array([u, v]), pixel_count=count, bbox=tuple(bbox)), image
 
     def _reply(self, timeout_s: float, what: str) -> Any:
         try:
@@ -140,48 +142,3 @@ class CameraWorker:
         """Stop the worker process (idempotent)."""
         self._pending = False
         self._finalizer()
-
-
-# --------------------------------------------------------------------------- the worker side
-
-
-def _serve(conn: Connection) -> None:
-    """The worker's loop: setup message, then frames until None or the socket closes."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    import mujoco
-
-    from qp_gaze.sim.mujoco import make_renderer, render_camera, update_derived
-
-    try:
-        setup = conn.recv()
-        model = setup["model"]
-        data = mujoco.MjData(model)
-        renderer = make_renderer(model, setup["width"], setup["height"])
-        camera, hsv = setup["camera"], (setup["hsv_low"], setup["hsv_high"])
-        model.camera(camera)  # an unknown camera fails here, with its name
-    except Exception:  # any setup failure goes to the parent
-        conn.send(("error", traceback.format_exc(limit=3)))
-        return
-    conn.send(("ready", None))
-    while True:
-        try:
-            msg = conn.recv()
-        except (EOFError, OSError):
-            return  # the parent is gone
-        if msg is None:
-            return
-        try:
-            _, qpos, mocap_pos, mocap_quat, last_bbox, want_image = msg
-            data.qpos[:], data.mocap_pos[:], data.mocap_quat[:] = qpos, mocap_pos, mocap_quat
-            update_derived(model, data)
-            image = render_camera(renderer, data, camera, skybox=False)
-            blob = segment_tracked(image, last_bbox, *hsv, setup["min_blob_px"])
-            conn.send(("ok", (blob, image if want_image else None)))
-        except Exception:  # reported to the parent; keep serving
-            conn.send(("error", traceback.format_exc(limit=3)))
-
-
-def main(fd: int) -> None:
-    """Entry of the worker process (``python -m qp_gaze.perception._worker_main FD``)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
-    _serve(Connection(fd))
