@@ -71,12 +71,12 @@ class _FlakyOsqpC:
 
     def __call__(self, *args):
         self.calls += 1
-        mask, flag, status, finite = self.tick(*args)
+        mask, flag, status, iters, finite = self.tick(*args)
         if self.calls in self.fail_on:
             if self.exc is not None:
                 raise self.exc
             status = int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED)
-        return mask, flag, status, finite
+        return mask, flag, status, iters, finite
 
 
 FAULTS = [RuntimeError("segfault-like failure in the solver"),

@@ -172,7 +172,7 @@ class QpController(Controller):
         oc = self._osqp_c
         try:
             if oc is not None:
-                mask, flag, status, finite = k.solve_osqp(q, r, rdot, t, oc)
+                mask, flag, status, iters, finite = k.solve_osqp(q, r, rdot, t, oc)
             elif self._stage1 is None:
                 mask, code = k.solve(q, r, rdot, t, self.settings.max_iter)
             else:
@@ -188,7 +188,7 @@ class QpController(Controller):
         self.model.defer_update(q)
         if oc is not None:
             if flag == 0 and status == osqp_c.OSQP_SOLVED and finite:
-                res = ControlResult(k.qdot.copy(), "solved", oc.iterations)
+                res = ControlResult(k.qdot.copy(), "solved", int(iters))
             else:
                 why = (f"osqp exit flag {flag}" if flag else "non-finite solution" if
                        status == osqp_c.OSQP_SOLVED else

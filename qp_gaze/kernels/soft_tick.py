@@ -158,12 +158,13 @@ def assemble_and_solve(q, r, rdot, p, const, tele_idx, tele_v, rows_f, rows_i, p
 
 @njit  # not cached: it calls OSQP through ctypes (see qp_gaze.kernels.osqp_c)
 def assemble_and_solve_osqp(q, r, rdot, p, const, tele_idx, tele_v, rows_f, rows_i, pose, ws,
-                            solver, sol_x, info) -> tuple[int, int, int, bool]:
+                            solver, sol_x, info) -> tuple[int, int, int, int, bool]:
     """:func:`assemble`, then OSQP's update + solve; qdot ← its solution clipped into the
-    bounds. Returns (mask, OSQP's exit flag, its status_val, whether the solution is finite)."""
+    bounds. Returns (mask, OSQP's exit flag, its status_val, its iterations, whether the
+    solution is finite)."""
     mask = assemble(q, r, rdot, p, const, tele_idx, tele_v, rows_f, rows_i, pose, ws)
     if mask:
-        return mask, 0, 0, True
+        return mask, 0, 0, 0, True
     _, _, _, H, g, bounds, qdot, px, _ = views(ws, p[2], q.shape[0])
     flag = osqp_c.solve_tick(solver, H, g, bounds, px, px.shape[0])
     finite = True
@@ -171,7 +172,7 @@ def assemble_and_solve_osqp(q, r, rdot, p, const, tele_idx, tele_v, rows_f, rows
         v = sol_x[i]
         finite = finite and math.isfinite(v)
         qdot[i] = min(max(v, bounds[0, i]), bounds[1, i])
-    return 0, flag, info[osqp_c.INFO_STATUS_VAL], finite
+    return 0, flag, info[osqp_c.INFO_STATUS_VAL], info[osqp_c.INFO_ITER], finite
 
 
 class SoftTick:
@@ -221,7 +222,7 @@ class SoftTick:
                         c.rows_f, c.rows_i, c.pose, self.ws)
 
     def solve_osqp(self, q: np.ndarray, r: np.ndarray, rdot: np.ndarray, t: float,
-                   solver: osqp_c.OsqpC) -> tuple[int, int, int, bool]:
+                   solver: osqp_c.OsqpC) -> tuple[int, int, int, int, bool]:
         """Build and solve with OSQP's C API; see :func:`assemble_and_solve_osqp`."""
         c = self.chain
         return assemble_and_solve_osqp(
