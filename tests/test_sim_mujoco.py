@@ -162,6 +162,41 @@ def test_integrator_servo_matches_the_per_step_python_ramp(tmp_path, physics_hz,
         assert np.array_equal(sim.setpoint, lo)  # pushed onto the lower limits at the end
 
 
+@pytest.mark.parametrize("robot", sorted(TASKS))
+def test_gravity_off_equals_gravity_fully_compensated(robot):
+    """Every moving body is gravity-compensated, so the sim disables gravity (and with it the
+    compensation): the same motion as with both on, to rounding; a body without compensation
+    keeps gravity on."""
+    import mujoco
+
+    from qp_gaze.sim.mujoco import gravity_is_compensated
+
+    cfg, model, sim = _setup(robot, physics_hz=1000.0)
+    n = model.n_joints
+    assert sim.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_GRAVITY
+    m_on = mujoco.MjModel.from_xml_path(str(cfg.robot.mjcf))
+    m_on.opt.timestep = sim.model.opt.timestep
+    m_on.actuator_actrange[:] = sim.model.actuator_actrange
+    assert not m_on.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_GRAVITY
+    d_on = mujoco.MjData(m_on)
+    sim.reset(np.zeros(n))
+    d_on.qpos[:], d_on.act[:] = sim.data.qpos, sim.data.act
+    rng = np.random.default_rng(0)
+    try:
+        for _ in range(100):
+            qdot = rng.normal(0.0, 0.5, n)
+            sim.step(qdot, 0.01)
+            d_on.ctrl[:] = sim.data.ctrl
+            mujoco.mj_step(m_on, d_on, nstep=10)
+            assert np.abs(sim.data.qpos - d_on.qpos).max() <= 1e-12
+    finally:
+        sim.close()
+    moving = [b for b in range(m_on.nbody) if m_on.body_weldid[b] and m_on.body_mocapid[b] < 0]
+    assert gravity_is_compensated(m_on)
+    m_on.body_gravcomp[moving[-1]] = 0.5  # a moving body half compensated
+    assert not gravity_is_compensated(m_on)
+
+
 def test_head_holds_against_gravity(head):
     """gravcomp: the servo holds q anywhere without sagging (kp 60 alone sags ≈ 0.09 rad)."""
     _, model, sim = head
