@@ -90,7 +90,7 @@ class TargetFilter:
     def update(self, t: float, r_meas: np.ndarray) -> None:
         """Fuse a measured position r_meas [m] taken at time t [s]."""
         z = np.asarray(r_meas, float).reshape(3)
-        if not np.all(np.isfinite(z)):
+        if not np.isfinite(z).all():
             raise ValueError(f"non-finite measurement {z}")
         rm = self.meas_sigma_m**2
         if self.t is None:

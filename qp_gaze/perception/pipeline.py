@@ -45,12 +45,13 @@ from qp_gaze.errors import ConfigError
 from qp_gaze.model import HeadModel
 from qp_gaze.perception.filter import TargetFilter
 from qp_gaze.perception.segment import Blob, segment_tracked
-from qp_gaze.perception.triangulate import triangulate
+from qp_gaze.perception.triangulate import triangulate_scalars
 from qp_gaze.perception.worker import CameraWorker
 
 Mode = Literal["truth", "projected", "rendered"]
 Status = Literal["seen", "held", "predicted", "lost", "truth"]
 _NAN2 = np.full((2, 2), np.nan)
+_NAN3 = np.full(3, np.nan)
 
 
 def project_inside(camera: PinholeCamera, R: np.ndarray, p: np.ndarray,
@@ -264,11 +265,12 @@ class Perception:
         else:
             uv, counts = self._pixels_rendered(sim)
 
-        r_meas = np.full(3, np.nan)
+        r_meas = _NAN3.copy()
         residual = float("nan")
-        tri = None
-        if np.all(np.isfinite(uv)):
-            tri = triangulate(self.intrinsics, poses, uv[0], uv[1])  # type: ignore[arg-type]
+        (u1, v1), (u2, v2) = uv.tolist()
+        tri = triangulate_scalars(
+            self.intrinsics, *((R.tolist(), p.tolist()) for R, p in poses),  # type: ignore
+            u1, v1, u2, v2)  # None where a camera did not see the target (NaN pixels)
         if tri is not None:
             r_meas, residual = tri
             if self._status_at(t) == "lost":

@@ -76,13 +76,29 @@ def triangulate(
     """
     u1, v1 = (float(x) for x in np.asarray(uv1, float).reshape(2))
     u2, v2 = (float(x) for x in np.asarray(uv2, float).reshape(2))
-    if not all(math.isfinite(x) for x in (u1, v1, u2, v2)):
-        return None
     (R1, p1), (R2, p2) = poses
-    c1 = np.asarray(p1, float).tolist()
-    c2 = np.asarray(p2, float).tolist()
-    d1 = _ray(cams[0], np.asarray(R1, float).tolist(), u1, v1)
-    d2 = _ray(cams[1], np.asarray(R2, float).tolist(), u2, v2)
+    return triangulate_scalars(
+        cams, (np.asarray(R1, float).tolist(), np.asarray(p1, float).tolist()),
+        (np.asarray(R2, float).tolist(), np.asarray(p2, float).tolist()), u1, v1, u2, v2,
+        min_angle_rad, min_range_m)
+
+
+def triangulate_scalars(
+    cams: tuple[PinholeCamera, PinholeCamera],
+    pose1: tuple[list, list],
+    pose2: tuple[list, list],
+    u1: float, v1: float, u2: float, v2: float,
+    min_angle_rad: float = 1e-3,
+    min_range_m: float = 1e-6,
+) -> tuple[np.ndarray, float] | None:
+    """:func:`triangulate` with the poses as nested lists (R [3][3], p [3]) and the pixels as
+    floats [px]: what a caller that already holds them as Python scalars calls."""
+    if not (math.isfinite(u1) and math.isfinite(v1) and math.isfinite(u2)
+            and math.isfinite(v2)):
+        return None
+    c1, c2 = pose1[1], pose2[1]
+    d1 = _ray(cams[0], pose1[0], u1, v1)
+    d2 = _ray(cams[1], pose2[0], u2, v2)
     w = (c1[0] - c2[0], c1[1] - c2[1], c1[2] - c2[2])
     b = d1[0] * d2[0] + d1[1] * d2[1] + d1[2] * d2[2]
     d = d1[0] * w[0] + d1[1] * w[1] + d1[2] * w[2]

@@ -301,13 +301,21 @@ class MujocoSim:
         d.ctrl[self._ps] = qdot  # MuJoCo ramps the set-points: act += q̇·h, clamped
         sp0 = self.setpoint
         end = sp0 + (k * h) * qdot
-        if (end >= self._sp_lo).all() and (end <= self._sp_hi).all():
-            # no set-point meets a limit this tick: feed-forward q̇ throughout (np.clip's
-            # min(max(·)), without its overhead)
-            d.ctrl[self._vs] = np.minimum(np.maximum(qdot, self._vel_lo), self._vel_hi)
-            mujoco.mj_step(m, d, nstep=k)
-        else:
-            self._step_into_limits(qdot, sp0, k)
+        ff = np.minimum(np.maximum(qdot, self._vel_lo), self._vel_hi)  # np.clip, cheaper
+        free = (end >= self._sp_lo) & (end <= self._sp_hi)
+        if not free.all():
+            # a set-point sitting on its limit and pushed against it stays there: feed-forward
+            # 0 all tick; one that reaches a limit during the tick needs the split below
+            stuck = ((sp0 >= self._sp_hi) & (qdot >= 0)) | ((sp0 <= self._sp_lo) & (qdot <= 0))
+            if not (free | stuck).all():
+                self._step_into_limits(qdot, sp0, k)
+                self._steps += k
+                self._stale = True
+                return self.q
+            ff[stuck] = 0.0
+        # feed-forward constant over the tick: one call, MuJoCo ramps the set-points
+        d.ctrl[self._vs] = ff
+        mujoco.mj_step(m, d, nstep=k)
         self._steps += k
         self._stale = True
         return self.q
