@@ -173,3 +173,23 @@ def test_worker_errors_are_reported_with_the_cause(system):
         assert not w.alive  # a failed worker is closed; perception renders here again
     finally:
         w.close()
+
+
+def test_both_processes_render_single_threaded_unless_told_otherwise(system, monkeypatch):
+    """Two llvmpipe thread pools on two cores slow each other down: starting a worker sets
+    LP_NUM_THREADS=0 for it and for this process, unless the user set a value. (llvmpipe's
+    pixels do not depend on its thread count: measured identical with and without threads.)"""
+    sim, p = system.sim, system.perception
+    for preset in (None, "1"):
+        if preset is None:
+            monkeypatch.delenv("LP_NUM_THREADS", raising=False)
+        else:
+            monkeypatch.setenv("LP_NUM_THREADS", preset)
+        w = CameraWorker(sim.model, p.cameras[0], 640, 480, p.hsv_low, p.hsv_high, 3)
+        try:
+            with open(f"/proc/{w.pid}/environ", "rb") as f:
+                env = dict(e.split(b"=", 1) for e in f.read().split(b"\0") if b"=" in e)
+            want = "0" if preset is None else preset
+            assert env[b"LP_NUM_THREADS"] == want.encode() and os.environ["LP_NUM_THREADS"] == want
+        finally:
+            w.close()

@@ -73,6 +73,12 @@ class CameraWorker:
                  hsv_low: Sequence[float], hsv_high: Sequence[float], min_blob_px: int) -> None:
         while len(running := _running()) >= MAX_WORKERS:
             running[0].close()  # the oldest
+        # Software rendering (Mesa llvmpipe) starts a rasteriser thread per core in every
+        # process; two such pools rendering at once on two cores get in each other's way.
+        # Single-threaded rendering in each of the two processes is faster (measured: real-time
+        # factor 1.2 instead of 0.9 on 2 cores). Set for this process too (it takes effect if
+        # its GL is not up yet) unless the user chose a value.
+        os.environ.setdefault("LP_NUM_THREADS", "0")
         ours, theirs = socket.socketpair()
         env = dict(os.environ)
         env.setdefault("MUJOCO_GL", "egl")
