@@ -75,9 +75,10 @@ class CameraWorker:
             running[0].close()  # the oldest
         # Software rendering (Mesa llvmpipe) starts a rasteriser thread per core in every
         # process; two such pools rendering at once on two cores get in each other's way.
-        # Single-threaded rendering in each of the two processes is faster (measured: real-time
-        # factor 1.2 instead of 0.9 on 2 cores). Set for this process too (it takes effect if
-        # its GL is not up yet) unless the user chose a value.
+        # Single-threaded rendering in each of the two processes is faster (measured on 2
+        # cores: the rendered loop's real-time factor ≈ 1.0–1.2 instead of ≈ 0.8; the same
+        # pixels). Set for this process too (it takes effect if its GL is not up yet) unless
+        # the user chose a value.
         os.environ.setdefault("LP_NUM_THREADS", "0")
         ours, theirs = socket.socketpair()
         env = dict(os.environ)
