@@ -374,12 +374,16 @@ from qp_gaze.system import build
 cfg = load_config(sys.argv[1], sys.argv[3:])
 loop = Loop(build(cfg), keep_log=False)
 ticks = round(float(sys.argv[2]) / loop.dt)
+loop.tick()  # warm-up, untimed: numba compiles the OSQP kernel on its first call (≈ 0.6 s)
 start = time.perf_counter()
 for _ in range(ticks):
     loop.tick()
 wall = time.perf_counter() - start
 peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-print(json.dumps({"sim_s": ticks * loop.dt, "wall_s": wall, "peak_rss_mb": peak}))
+loop.s.perception.close()  # stops the render worker, if any: its peak is then on record
+worker = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+print(json.dumps({"sim_s": ticks * loop.dt, "wall_s": wall, "peak_rss_mb": peak,
+                  "worker_peak_rss_mb": worker}))
 """
 
 
@@ -400,9 +404,11 @@ def loop_throughput(sim_s: float = 10.0) -> dict[str, dict[str, float]]:
 
 
 def loop_table(loops: dict[str, dict[str, float]]) -> str:
-    lines = ["| closed loop, 10 s of nodding in MuJoCo | real-time factor | peak memory [MB] |",
-             "|---|---:|---:|"]
-    lines += [f"| {k} | {v['real_time_factor']:.2f} | {v['peak_rss_mb']:.0f} |"
+    lines = ["| closed loop, 10 s of nodding in MuJoCo | real-time factor | peak memory [MB] "
+             "| render worker peak [MB] |", "|---|---:|---:|---:|"]
+    lines += [f"| {k} | {v['real_time_factor']:.2f} | {v['peak_rss_mb']:.0f} | "
+              f"{v['worker_peak_rss_mb']:.0f} |" if v.get("worker_peak_rss_mb") else
+              f"| {k} | {v['real_time_factor']:.2f} | {v['peak_rss_mb']:.0f} | – |"
               for k, v in loops.items()]
     return "\n".join(lines)
 

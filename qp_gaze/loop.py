@@ -21,6 +21,7 @@ import numpy as np
 
 from qp_gaze.camera import project
 from qp_gaze.controllers import ControlResult
+from qp_gaze.kernels.safety import safety_layer
 from qp_gaze.system import System
 
 VIOLATION_TOL = 1e-9  # [rad or m] a command beyond a limit by more than this is a violation
@@ -88,6 +89,7 @@ class Loop:
         self._vision_dt = 1.0 / system.cfg.perception.rate_hz
         self._next_vision = 0.0
         self.estimate = None  # the perception's latest Estimate
+        self._lb, self._ub = np.empty(m.nq), np.empty(m.nq)  # this tick's bounds on q̇
         system.perception.prepare(system.sim)  # rendered: start the parallel render worker
 
     @property
@@ -116,25 +118,22 @@ class Loop:
             self.stats.lost_ticks += 1
         else:
             res = s.controller.step(self.q, r_hat, rdot_hat, t)
-        qdot = res.qdot
-        if not np.isfinite(qdot).all():
-            self.stats.nonfinite_commands += 1
-            qdot = np.zeros(m.nq)
         if res.status.startswith("fallback"):
             self.stats.fallbacks += 1
             reasons = self.stats.fallback_reasons
             reasons[res.status] = reasons.get(res.status, 0) + 1
-        # how far each joint already is beyond a limit (negative: inside) [rad or m]
-        beyond = np.maximum(m.lower - self.q, self.q - m.upper)
-        excess_q = np.maximum(beyond, 0.0)
-        violations = self._count_beyond(qdot, excess_q)
-        self.stats.limit_violations += violations
         # Safety layer, whatever the controller: never send a joint past its position or
-        # velocity limit (the paper's pinv has no limits; here it stops at them).
-        lb, ub = s.controller.velocity_bounds(self.q)
-        qdot = np.minimum(np.maximum(qdot, lb), ub)  # = np.clip(qdot, lb, ub), cheaper
-        self.stats.sent_beyond_limits += self._count_beyond(qdot, excess_q)
-        self.stats.max_overshoot = max(self.stats.max_overshoot, float(beyond[:n].max()))
+        # velocity limit (the paper's pinv has no limits; here it stops at them); a
+        # non-finite command becomes zeros. It counts what the command asked beyond a limit.
+        lb, ub, qdot = self._lb, self._ub, np.empty(m.nq)
+        finite, violations, sent, overshoot = safety_layer(  # the controllers' bounds
+            self.q, np.asarray(res.qdot, float), m.lower, m.upper, m.velocity_limit, self.dt,
+            n, VIOLATION_TOL, lb, ub, qdot)
+        if not finite:
+            self.stats.nonfinite_commands += 1
+        self.stats.limit_violations += violations
+        self.stats.sent_beyond_limits += sent
+        self.stats.max_overshoot = max(self.stats.max_overshoot, overshoot)
         self.stats.ticks += 1
         if self.keep_log:
             uv = self._ground_truth_pixels(r)
@@ -160,15 +159,9 @@ class Loop:
         already beyond one (a servo overshoot, a disturbance), any further out than it is:
         pulling it back at the speed limit is not a violation."""
         m = self.s.model
-        excess_q = np.maximum(np.maximum(m.lower - self.q, self.q - m.upper), 0.0)
-        return self._count_beyond(qdot, excess_q)
-
-    def _count_beyond(self, qdot: np.ndarray, excess_q: np.ndarray) -> int:
-        """:meth:`_beyond_limits` given the current excess max(0, q beyond a limit)."""
-        m = self.s.model
-        cmd = self.q + qdot * self.dt
-        excess_cmd = np.maximum(m.lower - cmd, cmd - m.upper)
-        return int(np.count_nonzero(excess_cmd > excess_q + VIOLATION_TOL))
+        scratch = np.empty((3, m.nq))
+        return safety_layer(self.q, np.asarray(qdot, float), m.lower, m.upper, m.velocity_limit,
+                            self.dt, m.n_joints, VIOLATION_TOL, *scratch)[1]
 
     def _place_occluder(self, r: np.ndarray, t: float) -> None:
         """During the scenario's occlusion window, stand the occluder halfway between the wide

@@ -81,7 +81,7 @@ model_errors:            # perturb the simulated head (MuJoCo) vs the controller
 
 sim:
   kind: kinematic        # kinematic | mujoco
-  physics_hz: 1000.0
+  physics_hz: 500.0      # MuJoCo rate; a whole multiple of controller.rate_hz
   initial: {}            # joint → start value; unlisted: rest pose
 
 run:

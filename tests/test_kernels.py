@@ -88,3 +88,39 @@ def test_box_qp_reports_what_it_cannot_solve():
     nan_bounds[0] = np.nan
     assert box_qp.solve_box_qp(np.eye(n), g, nan_bounds, ub, x, work, state, 50) == \
         box_qp.INFEASIBLE
+
+
+def test_safety_layer_clips_and_counts_like_the_numpy_rule():
+    from qp_gaze.kernels.safety import safety_layer
+
+    rng = np.random.default_rng(5)
+    n, dt, tol = 9, 0.01, 1e-9
+    lower, upper = -rng.uniform(0.1, 1.0, n), rng.uniform(0.1, 1.0, n)
+    vmax = rng.uniform(0.5, 3.0, n)
+    lb, ub, out = np.empty(n), np.empty(n), np.empty(n)
+    asked_total = 0
+    for k in range(500):
+        q = rng.uniform(lower - 0.05, upper + 0.05)  # sometimes beyond a limit already
+        qdot = rng.normal(0, 4.0, n)
+        if k % 50 == 0:
+            qdot[3] = np.nan
+        finite, asked, sent, overshoot = safety_layer(q, qdot, lower, upper, vmax, dt, 7, tol,
+                                                      lb, ub, out)
+        ref_lb = np.clip((lower - q) / dt, -vmax, vmax)
+        ref_ub = np.clip((upper - q) / dt, -vmax, vmax)
+        cmd = np.zeros(n) if not np.all(np.isfinite(qdot)) else qdot
+        beyond = np.maximum(lower - q, q - upper)
+        excess = np.maximum(beyond, 0.0) + tol
+
+        def count(v, q=q, excess=excess):
+            c = q + v * dt
+            return int(np.count_nonzero(np.maximum(lower - c, c - upper) > excess))
+
+        assert finite == bool(np.all(np.isfinite(qdot)))
+        np.testing.assert_array_equal(lb, ref_lb)
+        np.testing.assert_array_equal(ub, ref_ub)
+        np.testing.assert_array_equal(out, np.clip(cmd, ref_lb, ref_ub))
+        assert asked == count(cmd) and sent == count(out) == 0
+        assert overshoot == beyond[:7].max()
+        asked_total += asked
+    assert asked_total > 100

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from qp_gaze.kernels.safety import velocity_bounds
 from qp_gaze.model import HeadModel
 from qp_gaze.tasks import TaskSet, TickState
 
@@ -54,7 +55,6 @@ class Controller(ABC):
             raise ValueError(f"joint_weights must be {model.nq} positive numbers")
         # Per-tick buffers of the fast path.
         self._v = model.velocity_limit
-        self._neg_v = -model.velocity_limit
         self._lb = np.empty(model.nq)
         self._ub = np.empty(model.nq)
         self._b = np.empty(3 * len(model.eyes))
@@ -69,18 +69,10 @@ class Controller(ABC):
         return lb.copy(), ub.copy()
 
     def _bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`velocity_bounds` into the controller's buffers (overwritten every tick);
-        clip(x, −v, v) computed as min(max(x, −v), v), which is what np.clip does."""
-        lb, ub, dt = self._lb, self._ub, self.dt
-        np.subtract(self.model.lower, q, out=lb)
-        np.divide(lb, dt, out=lb)
-        np.maximum(lb, self._neg_v, out=lb)
-        np.minimum(lb, self._v, out=lb)
-        np.subtract(self.model.upper, q, out=ub)
-        np.divide(ub, dt, out=ub)
-        np.maximum(ub, self._neg_v, out=ub)
-        np.minimum(ub, self._v, out=ub)
-        return lb, ub
+        """:meth:`velocity_bounds` into the controller's buffers (overwritten every tick)."""
+        velocity_bounds(np.asarray(q, float), self.model.lower, self.model.upper, self._v,
+                        self.dt, self._lb, self._ub)
+        return self._lb, self._ub
 
     def _gaze(self, state: TickState) -> tuple[np.ndarray, np.ndarray]:
         """The gaze rows (J, b) at the updated model, in buffers (overwritten every tick)."""

@@ -5,7 +5,7 @@ From (q, r, ṙ, t) it computes the tips and their Jacobian (:mod:`qp_gaze.kerne
 gaze rows b = ṙ + Kp·(r − x_vm), the four secondary tasks' selection rows, and
 
     H = w_g·JᵀJ + Σᵢ wᵢSᵢᵀSᵢ + λ·diag(W),   g = −w_g·Jᵀb − Σᵢ wᵢSᵢᵀbᵢ,
-    lb = clip((q_lo − q)/dt, −v, v),       ub = clip((q_hi − q)/dt, −v, v)
+    lb = clip((q_lo − q)/dt, −v, v),       ub = clip((q_hi − q)/dt, −v, v)   (kernels.safety)
 
 — the same problem as the reference path (TaskSet.secondary_rows + the tasks' ``rows``), to 1e-9
 on the recorded runs of tests/test_fast_paths.py. The task laws are those of qp_gaze.tasks
@@ -26,6 +26,7 @@ from numba import njit
 from qp_gaze.kernels import osqp_c
 from qp_gaze.kernels.box_qp import solve_box_qp
 from qp_gaze.kernels.chain import Chain, tips_jacobian
+from qp_gaze.kernels.safety import velocity_bounds
 from qp_gaze.model import HeadModel
 from qp_gaze.tasks import TaskSet
 
@@ -136,8 +137,7 @@ def assemble(q, r, rdot, p, const, tele_idx, tele_v, rows_f, rows_i, pose, ws) -
             _add_row(H, g, i, post_gain * (rest[i] - q[i]), w_post)
     for i in range(n):
         H[i, i] += damp[i]
-        bounds[0, i] = min(max((lower[i] - q[i]) / dt, -vmax[i]), vmax[i])
-        bounds[1, i] = min(max((upper[i] - q[i]) / dt, -vmax[i]), vmax[i])
+    velocity_bounds(q, lower, upper, vmax, dt, bounds[0], bounds[1])
     return 0
 
 
