@@ -245,8 +245,8 @@ class HeadModel:
     def defer_update(self, q: np.ndarray) -> None:
         """Move the model to q (a copy) but run pinocchio only when an accessor needs it: the
         compiled control tick computes its own kinematics, and most ticks nobody else asks."""
-        self.q = np.array(q, dtype=float)
-        self._deferred = self.q
+        self.q = self._deferred = q.copy() if type(q) is np.ndarray and q.dtype == float \
+            else np.array(q, dtype=float)
 
     def _sync(self) -> None:
         if self._deferred is not None:

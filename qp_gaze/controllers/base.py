@@ -19,7 +19,7 @@ from qp_gaze.model import HeadModel
 from qp_gaze.tasks import TaskSet, TickState
 
 
-@dataclass
+@dataclass(slots=True)
 class ControlResult:
     """Joint velocities [rad/s, m/s for virtual lengths] and how they were found."""
 

@@ -77,30 +77,32 @@ class Chain:
 
 
 @njit(cache=True)
-def _compose(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
-    """out = a·b for poses stored as [R (row-major), p]."""
+def _compose(A: np.ndarray, a: int, B: np.ndarray, b: int, out: np.ndarray, o: int) -> None:
+    """out[o] = A[a]·B[b] for poses stored as rows [R (row-major), p] (rows, not slices:
+    numba builds no array views in the inner loop)."""
     for i in range(3):
-        a0, a1, a2 = a[3 * i], a[3 * i + 1], a[3 * i + 2]
+        a0, a1, a2 = A[a, 3 * i], A[a, 3 * i + 1], A[a, 3 * i + 2]
         for j in range(3):
-            out[3 * i + j] = a0 * b[j] + a1 * b[3 + j] + a2 * b[6 + j]
-        out[9 + i] = a0 * b[9] + a1 * b[10] + a2 * b[11] + a[9 + i]
+            out[o, 3 * i + j] = a0 * B[b, j] + a1 * B[b, 3 + j] + a2 * B[b, 6 + j]
+        out[o, 9 + i] = a0 * B[b, 9] + a1 * B[b, 10] + a2 * B[b, 11] + A[a, 9 + i]
 
 
 @njit(cache=True)
-def _motion(kind: int, axis: np.ndarray, s: float, out: np.ndarray) -> None:
-    """The joint's own motion by s [rad or m] as a pose (Rodrigues for revolute joints)."""
+def _motion(kind: int, rows_f: np.ndarray, k: int, s: float, out: np.ndarray, o: int) -> None:
+    """out[o] = the joint's own motion by s [rad or m] as a pose (Rodrigues for revolute
+    joints about rows_f[k]'s axis)."""
     for i in range(12):
-        out[i] = 0.0
-    out[0] = out[4] = out[8] = 1.0
+        out[o, i] = 0.0
+    out[o, 0] = out[o, 4] = out[o, 8] = 1.0
+    x, y, z = rows_f[k, 12], rows_f[k, 13], rows_f[k, 14]
     if kind == REVOLUTE:
         c, sn = np.cos(s), np.sin(s)
         v = 1.0 - c
-        x, y, z = axis[0], axis[1], axis[2]
-        out[0], out[1], out[2] = c + v * x * x, v * x * y - sn * z, v * x * z + sn * y
-        out[3], out[4], out[5] = v * x * y + sn * z, c + v * y * y, v * y * z - sn * x
-        out[6], out[7], out[8] = v * x * z - sn * y, v * y * z + sn * x, c + v * z * z
+        out[o, 0], out[o, 1], out[o, 2] = c + v * x * x, v * x * y - sn * z, v * x * z + sn * y
+        out[o, 3], out[o, 4], out[o, 5] = v * x * y + sn * z, c + v * y * y, v * y * z - sn * x
+        out[o, 6], out[o, 7], out[o, 8] = v * x * z - sn * y, v * y * z + sn * x, c + v * z * z
     elif kind == PRISMATIC:
-        out[9], out[10], out[11] = axis[0] * s, axis[1] * s, axis[2] * s
+        out[o, 9], out[o, 10], out[o, 11] = x * s, y * s, z * s
 
 
 @njit(cache=True)
@@ -108,21 +110,21 @@ def tips_jacobian(q: np.ndarray, rows_f: np.ndarray, rows_i: np.ndarray, pose: n
                   x: np.ndarray, J: np.ndarray) -> None:
     """See :meth:`Chain.tips_jacobian`; ``pose`` receives every row's world pose."""
     n_rows = rows_f.shape[0]
-    motion, local = pose[n_rows], pose[n_rows + 1]
+    motion, local = n_rows, n_rows + 1  # the two scratch rows of pose
     for k in range(n_rows):
         parent, kind, col = rows_i[k, 0], rows_i[k, 1], rows_i[k, 2]
-        placement = rows_f[k, :12]
+        # T_k = T_parent · placement_k · motion_k
         if parent < 0:
-            src = placement
+            for i in range(12):
+                pose[local, i] = rows_f[k, i]
         else:
-            _compose(pose[parent], placement, local)
-            src = local
+            _compose(pose, parent, rows_f, k, pose, local)
         if kind == FIXED:
             for i in range(12):
-                pose[k, i] = src[i]
+                pose[k, i] = pose[local, i]
         else:
-            _motion(kind, rows_f[k, 12:15], q[col], motion)
-            _compose(src, motion, pose[k])
+            _motion(kind, rows_f, k, q[col], pose, motion)
+            _compose(pose, local, pose, motion, pose, k)
     for i in range(J.shape[0]):
         for j in range(J.shape[1]):
             J[i, j] = 0.0
@@ -135,12 +137,12 @@ def tips_jacobian(q: np.ndarray, rows_f: np.ndarray, rows_i: np.ndarray, pose: n
         while node >= 0:
             kind, col = rows_i[node, 1], rows_i[node, 2]
             if kind != FIXED:
-                R, ax = pose[node], rows_f[node, 12:15]
-                ax0 = R[0] * ax[0] + R[1] * ax[1] + R[2] * ax[2]
-                ax1 = R[3] * ax[0] + R[4] * ax[1] + R[5] * ax[2]
-                ax2 = R[6] * ax[0] + R[7] * ax[1] + R[8] * ax[2]
+                b0, b1, b2 = rows_f[node, 12], rows_f[node, 13], rows_f[node, 14]
+                ax0 = pose[node, 0] * b0 + pose[node, 1] * b1 + pose[node, 2] * b2
+                ax1 = pose[node, 3] * b0 + pose[node, 4] * b1 + pose[node, 5] * b2
+                ax2 = pose[node, 6] * b0 + pose[node, 7] * b1 + pose[node, 8] * b2
                 if kind == REVOLUTE:
-                    dx, dy, dz = px - R[9], py - R[10], pz - R[11]
+                    dx, dy, dz = px - pose[node, 9], py - pose[node, 10], pz - pose[node, 11]
                     J[3 * e, col] = ax1 * dz - ax2 * dy
                     J[3 * e + 1, col] = ax2 * dx - ax0 * dz
                     J[3 * e + 2, col] = ax0 * dy - ax1 * dx

@@ -157,7 +157,7 @@ def assemble_and_solve(q, r, rdot, p, const, tele_idx, tele_v, rows_f, rows_i, p
 
 
 @njit  # not cached: it calls OSQP through ctypes (see qp_gaze.kernels.osqp_c)
-def assemble_and_solve_osqp(q, r, rdot, p, const, tele_idx, tele_v, rows_f, rows_i, pose, ws,
+def assemble_and_solve_osqp(q, r, rdot, p, tele_v, const, tele_idx, rows_f, rows_i, pose, ws,
                             solver, sol_x, info) -> tuple[int, int, int, int, bool]:
     """:func:`assemble`, then OSQP's update + solve; qdot ← its solution clipped into the
     bounds. Returns (mask, OSQP's exit flag, its status_val, its iterations, whether the
@@ -199,6 +199,7 @@ class SoftTick:
             self.ws, m, n)
         self.lb, self.ub = self.bounds[0], self.bounds[1]
         self._state = np.empty(n, np.int64)
+        self._osqp_args: tuple = (None, None, None)
 
     def _params(self, t: float) -> tuple:
         ts = self.tasks
@@ -224,10 +225,12 @@ class SoftTick:
     def solve_osqp(self, q: np.ndarray, r: np.ndarray, rdot: np.ndarray, t: float,
                    solver: osqp_c.OsqpC) -> tuple[int, int, int, int, bool]:
         """Build and solve with OSQP's C API; see :func:`assemble_and_solve_osqp`."""
-        c = self.chain
-        return assemble_and_solve_osqp(
-            q, r, rdot, self._params(t), self.const, self._tele_idx, self._tele_v(), c.rows_f,
-            c.rows_i, c.pose, self.ws, solver.solver, solver.x, solver.info)
+        if self._osqp_args[-3] != solver.solver:  # the arguments that never change, bound once
+            c = self.chain
+            self._osqp_args = (self.const, self._tele_idx, c.rows_f, c.rows_i, c.pose, self.ws,
+                               solver.solver, solver.x, solver.info)
+        return assemble_and_solve_osqp(q, r, rdot, self._params(t), self._tele_v(),
+                                       *self._osqp_args)
 
     def solve(self, q: np.ndarray, r: np.ndarray, rdot: np.ndarray, t: float,
               max_iter: int) -> tuple[int, int]:
