@@ -145,6 +145,7 @@ class QpSettings(_Strict):
     eps_rel: Annotated[float, Field(ge=0, le=1e-2, allow_inf_nan=False)]
     max_iter: Annotated[int, Field(ge=1, le=1_000_000)]
     polishing: bool
+    scaling: Annotated[int, Field(ge=0, le=100)]
 
     @model_validator(mode="after")
     def _boxqp(self) -> QpSettings:

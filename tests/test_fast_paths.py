@@ -38,6 +38,9 @@ CASES = {
         "controller.joint_weights={neck_yaw: 3.0, left_eye_pan: 0.5}"]),
 }
 LOOP_TICKS, RANDOM_TICKS = 150, 50
+# The solver settings the fixture was recorded with (since then OSQP's default scaling is 0;
+# test_osqp_without_scaling_is_as_accurate checks that change on its own).
+RECORDED_SETTINGS = ["controller.qp.scaling=10"]
 # proxsuite on strict priority's stage 2 takes 10–30 s per tick (in its C solve) once bounds are
 # active — a property of the reference too; it replays only the ticks before that.
 TICKS = {"qp_strict_proxsuite": 110}
@@ -53,16 +56,17 @@ EXACT_VARIANTS = [v for v in VARIANTS if v != "qp_soft_osqp"]
 NEW_VARIANTS = {"qp_soft_boxqp": "qp_soft_daqp"}
 
 
-def _build(case: str, variant: str):
+def _build(case: str, variant: str, settings: tuple[str, ...] = ()):
     path, overrides = CASES[case]
     mode, extra = variant, []
     if variant.startswith("qp_"):
         _, priority, solver = variant.split("_")
         mode = "qp"
-        extra = [f"controller.qp.priority={priority}", f"controller.qp.solver={solver}"]
+        extra = [f"controller.qp.priority={priority}", f"controller.qp.solver={solver}",
+                 *RECORDED_SETTINGS]
     if variant == "placo":  # placo has no per-joint weights (it ignored them when recorded)
         overrides = [o for o in overrides if not o.startswith("controller.joint_weights")]
-    return build(load_config(ROOT / "tasks" / path, [*overrides, *extra]), mode=mode,
+    return build(load_config(ROOT / "tasks" / path, [*overrides, *extra, *settings]), mode=mode,
                  sim="kinematic")
 
 
@@ -96,8 +100,9 @@ def record_states(case: str) -> dict[str, np.ndarray]:
     return {"q": np.array(qs), "r": np.array(rs), "rdot": np.array(rds), "t": np.array(ts)}
 
 
-def replay(case: str, variant: str, states: dict[str, np.ndarray]) -> tuple[np.ndarray, list]:
-    ctrl = _build(case, variant).controller
+def replay(case: str, variant: str, states: dict[str, np.ndarray],
+           settings: tuple[str, ...] = ()) -> tuple[np.ndarray, list]:
+    ctrl = _build(case, variant, settings).controller
     out, status = [], []
     n = TICKS.get(variant, len(states["t"]))
     for q, r, rdot, t in zip(states["q"][:n], states["r"][:n], states["rdot"][:n],
@@ -178,12 +183,15 @@ def test_compiled_assembly_is_the_reference_problem(reference, case):
     assert worst <= 1e-13
 
 
+@pytest.mark.parametrize("settings", [(), ("controller.qp.scaling=0",)],
+                         ids=["recorded settings", "default scaling 0"])
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_osqp_fast_tick_is_as_optimal_as_the_reference(reference, case):
+def test_osqp_fast_tick_is_as_optimal_as_the_reference(reference, case, settings):
     """Measured on the reference problem: the fast OSQP tick's objective is within OSQP's
-    tolerance of the exact optimum (DAQP's recorded q̇), as the reference OSQP tick's was."""
+    tolerance of the exact optimum (DAQP's recorded q̇), as the reference OSQP tick's was —
+    with the recorded settings, and with today's default (no equilibration)."""
     st = _states(reference, case)
-    qdot, status = replay(case, "qp_soft_osqp", st)
+    qdot, status = replay(case, "qp_soft_osqp", st, settings)
     solved_fast = np.array([x == "solved" for x in status])
     solved_ref = reference[f"{case}/qp_soft_osqp/solved"]
     # the closed loop solves exactly as recorded; on the hostile targets a solve that needed

@@ -28,6 +28,7 @@ class SolverSettings:
     eps_rel: float
     max_iter: int
     polishing: bool
+    scaling: int  # OSQP only: Ruiz equilibration passes (0: off)
 
 
 class QpBackend(ABC):
@@ -50,7 +51,8 @@ class QpBackend(ABC):
 def osqp_settings(settings: SolverSettings) -> dict:
     """The keyword arguments of ``osqp.OSQP.setup`` for ``settings`` (every OSQP path)."""
     return dict(eps_abs=settings.eps_abs, eps_rel=settings.eps_rel, max_iter=settings.max_iter,
-                polishing=settings.polishing, warm_starting=True, verbose=False)
+                polishing=settings.polishing, scaling=settings.scaling, warm_starting=True,
+                verbose=False)
 
 
 def _csc_coordinates(M: sp.csc_matrix) -> tuple[np.ndarray, np.ndarray]:

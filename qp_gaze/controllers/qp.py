@@ -62,6 +62,7 @@ class QpController(Controller):
     priority: ``soft`` (weighted sum) | ``strict`` (secondary tasks inside the gaze optimum).
     damping: λ, weight of ‖q̇‖²_W.
     eps_abs, eps_rel, max_iter, polishing: solver tolerances (polishing: OSQP only).
+    scaling: OSQP's Ruiz equilibration passes (0: off).
     """
 
     name = "qp"
@@ -69,7 +70,7 @@ class QpController(Controller):
     def __init__(self, model: HeadModel, tasks: TaskSet, dt: float,
                  joint_weights: np.ndarray | None = None, *, solver: str, priority: str,
                  damping: float, eps_abs: float, eps_rel: float, max_iter: int,
-                 polishing: bool) -> None:
+                 polishing: bool, scaling: int) -> None:
         super().__init__(model, tasks, dt, joint_weights)
         if solver not in BACKENDS and solver != "boxqp":
             raise ValueError(f"unknown QP solver {solver!r}; allowed: "
@@ -81,7 +82,7 @@ class QpController(Controller):
         self.solver = solver
         self.priority = priority
         self.damping = damping
-        self.settings = SolverSettings(eps_abs, eps_rel, max_iter, polishing)
+        self.settings = SolverSettings(eps_abs, eps_rel, max_iter, polishing, scaling)
         self.fallbacks = 0
         self.stage2_skipped = 0
         self._tick = SoftTick(model, tasks, self.dt, self.W, damping) if priority == "soft" \
