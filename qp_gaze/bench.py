@@ -371,31 +371,47 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from qp_gaze.config import load_config
 from qp_gaze.loop import Loop
 from qp_gaze.system import build
-cfg = load_config(sys.argv[1], sys.argv[3:])
-loop = Loop(build(cfg), keep_log=False)
-ticks = round(float(sys.argv[2]) / loop.dt)
-loop.tick()  # warm-up, untimed: numba compiles the OSQP kernel on its first call (≈ 0.6 s)
-start = time.perf_counter()
-for _ in range(ticks):
-    loop.tick()
-wall = time.perf_counter() - start
+cfg = load_config(sys.argv[1], sys.argv[4:])
+def vm_hwm_mb(pid):  # a live process's peak resident memory [MB] (Linux)
+    for line in open(f"/proc/{pid}/status"):
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024.0
+    return 0.0
+walls, worker = [], 0.0
+for _ in range(int(sys.argv[3])):  # repeats, each a fresh system from the same file
+    loop = Loop(build(cfg), keep_log=False)
+    ticks = round(float(sys.argv[2]) / loop.dt)
+    loop.tick()  # warm-up, untimed: numba compiles the OSQP kernel on its first call (≈ 0.6 s)
+    start = time.perf_counter()
+    for _ in range(ticks):
+        loop.tick()
+    walls.append(time.perf_counter() - start)
+    w = loop.s.perception._worker  # the render worker process, if any
+    if w is not None and w.alive:
+        worker = max(worker, vm_hwm_mb(w.pid))
+    loop.s.perception.close()
 peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-loop.s.perception.close()  # stops the render worker, if any: its peak is then on record
-worker = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
-print(json.dumps({"sim_s": ticks * loop.dt, "wall_s": wall, "peak_rss_mb": peak,
-                  "worker_peak_rss_mb": worker}))
+walls.sort()
+print(json.dumps({"sim_s": ticks * loop.dt, "wall_s": walls[len(walls) // 2], "walls_s": walls,
+                  "peak_rss_mb": peak, "worker_peak_rss_mb": worker}))
 """
+
+
+LOOP_REPEATS = {"projected perception": 5, "rendered wide stereo, 60 Hz, 640×480": 3}
 
 
 def loop_throughput(sim_s: float = 10.0) -> dict[str, dict[str, float]]:
     """Real-time factor and peak memory of the nodding experiment in the MuJoCo closed loop,
-    each case in a fresh process (so the peak memory is its own)."""
+    each case in a fresh process (so the peak memory is its own): the median of a few runs of
+    ``sim_s`` (one run of the projected case lasts ≈ 0.1 s, where one scheduler hiccup is a few
+    per cent)."""
     import subprocess
 
     out = {}
     for name, extra in LOOP_CASES.items():
         args = [sys.executable, "-c", _LOOP_CHILD, str(TASK_FILE), str(sim_s),
-                "sim.kind=mujoco", "tasks.nodding.mode=secondary", *extra]
+                str(LOOP_REPEATS[name]), "sim.kind=mujoco", "tasks.nodding.mode=secondary",
+                *extra]
         res = subprocess.run(args, capture_output=True, text=True, check=True)
         r = json.loads(res.stdout.strip().splitlines()[-1])
         r["real_time_factor"] = r["sim_s"] / r["wall_s"]
@@ -404,8 +420,8 @@ def loop_throughput(sim_s: float = 10.0) -> dict[str, dict[str, float]]:
 
 
 def loop_table(loops: dict[str, dict[str, float]]) -> str:
-    lines = ["| closed loop, 10 s of nodding in MuJoCo | real-time factor | peak memory [MB] "
-             "| render worker peak [MB] |", "|---|---:|---:|---:|"]
+    lines = ["| closed loop, 10 s of nodding in MuJoCo | real-time factor (median) "
+             "| peak memory [MB] | render worker peak [MB] |", "|---|---:|---:|---:|"]
     lines += [f"| {k} | {v['real_time_factor']:.2f} | {v['peak_rss_mb']:.0f} | "
               f"{v['worker_peak_rss_mb']:.0f} |" if v.get("worker_peak_rss_mb") else
               f"| {k} | {v['real_time_factor']:.2f} | {v['peak_rss_mb']:.0f} | – |"
