@@ -21,9 +21,10 @@ controller:
     max_iter: 4000
     polishing: false    # OSQP 1.1 prints a line per solve when polishing finds no active set
                          # (osqp/osqp#785); bounds are enforced by projection either way
-    scaling: 0           # OSQP's Ruiz equilibration passes; 0: off — this small, well-scaled QP
-                         # converges as well without, and re-scaling after every P update
-                         # costs ≈ 3 µs a tick (qp-gaze bench)
+    scaling: 0           # OSQP's Ruiz equilibration passes on the box-constrained QPs (soft;
+                         # strict stage 1); 0: off — they converge as well without, and
+                         # re-scaling after every P update costs ≈ 3 µs a tick (qp-gaze bench).
+                         # Strict priority's stage 2 (general constraints) always uses 10.
   pinv:
     damping: 0.05        # λ_max of the damped least squares near singularities
     singular_threshold: 0.01   # σ_min below which damping starts

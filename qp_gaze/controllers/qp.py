@@ -24,6 +24,7 @@ counted in :attr:`QpController.fallbacks`.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -41,6 +42,7 @@ from qp_gaze.tasks import TaskRows, TaskSet, TickState
 # leaves is decided by stage 2, so it must not bias the gaze rows.
 FALLBACK_DAMPING = 0.05  # λ_max and σ threshold of the fallback's damped pseudoinverse
 STAGE1_REGULARISATION = 1e-4
+STAGE2_SCALING = 10  # OSQP's Ruiz passes in strict priority's stage 2 (its default)
 
 
 _BOXQP_FAILURES = {box_qp.MAX_ITER_FAILED: "iteration limit", box_qp.NOT_CONVEX:
@@ -62,7 +64,8 @@ class QpController(Controller):
     priority: ``soft`` (weighted sum) | ``strict`` (secondary tasks inside the gaze optimum).
     damping: λ, weight of ‖q̇‖²_W.
     eps_abs, eps_rel, max_iter, polishing: solver tolerances (polishing: OSQP only).
-    scaling: OSQP's Ruiz equilibration passes (0: off).
+    scaling: OSQP's Ruiz equilibration passes on the box-constrained QPs — soft priority and
+        strict's stage 1 — (0: off); stage 2 always uses OSQP's default (STAGE2_SCALING).
     """
 
     name = "qp"
@@ -108,7 +111,10 @@ class QpController(Controller):
         backend = BACKENDS[self.solver]
         self._stage1 = backend(n, 0, self.settings)
         k = n - m  # dimension of the gaze task's null space
-        self._stage2 = (backend(k, n, self.settings, box=False)
+        # stage 2's constraints Z·z are dense and unevenly scaled: OSQP needs its equilibration
+        # there (nodding, strict: 3.2 px max error without it, 1.5 px with it)
+        stage2 = dataclasses.replace(self.settings, scaling=STAGE2_SCALING)
+        self._stage2 = (backend(k, n, stage2, box=False)
                         if self.priority == "strict" and k > 0 else None)
 
     def _gaze_optimum(self, gaze: TaskRows, lb: np.ndarray, ub: np.ndarray
