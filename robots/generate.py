@@ -542,7 +542,10 @@ def write_scene(robot: Robot) -> str:
         'castshadow="false"/>',
         '    <light name="fill" pos="-2.0 -1.5 3.0" dir="0.5 0.4 -0.7" diffuse="0.35 0.35 0.35" '
         'castshadow="false"/>',
-        '    <geom name="floor" type="plane" size="0 0 0.05" material="groundplane"/>',
+        "    <!-- A finite floor, 100 m across, drawn on a 1 m grid: MuJoCo draws an infinite",
+        "         plane as a fine grid out to the far clip plane, which on a software renderer",
+        "         cost 12-17 ms of a 640x480 perception image instead of 5-8 ms. -->",
+        '    <geom name="floor" type="plane" size="50 50 1.0" material="groundplane"/>',
         f'    <body name="target" mocap="true" pos="{fs(robot.target)}">',
         '      <geom name="target" type="sphere" size="0.03" rgba="1 0 0 1" contype="0" '
         'conaffinity="0"/>',
