@@ -101,8 +101,9 @@ def _floor_variant() -> _Variant:
 
 def _chain_variant() -> _Variant:
     """The same kinematics in the compiled kernel the soft QP tick uses."""
-    chain = build(_cfg(), mode="qp", sim="kinematic").controller._tick.chain
-    x, J = np.empty(6), np.empty((6, 9))
+    c = build(_cfg(), mode="qp", sim="kinematic").controller
+    chain = c._tick.chain
+    x, J = np.empty_like(c._tick.x), np.empty_like(c._tick.J)
 
     def tick(q, r, rdot, t):
         chain.tips_jacobian(q, x, J)

@@ -199,7 +199,9 @@ class SoftTick:
             self.ws, m, n)
         self.lb, self.ub = self.bounds[0], self.bounds[1]
         self._state = np.empty(n, np.int64)
-        self._osqp_args: tuple = (None, None, None)
+        # the OSQP kernel's arguments that never change, bound to one OsqpC (which this holds,
+        # so the C memory its views point into stays alive)
+        self._osqp: tuple[osqp_c.OsqpC | None, tuple] = (None, ())
 
     def _params(self, t: float) -> tuple:
         ts = self.tasks
@@ -210,32 +212,31 @@ class SoftTick:
                 float(nod.amplitude_rad), 2.0 * math.pi * nod.frequency_hz, float(nod.weight),
                 bool(lim.enabled), float(lim.ka), float(lim.threshold), float(lim.weight),
                 self.model.n_joints, float(post.weight), float(post.gain),
-                float(tele.weight) if len(self._tele_idx) else 0.0)
-
-    def _tele_v(self) -> np.ndarray:
-        v = self.tasks.teleop.velocity_rad_s
-        return v if len(self._tele_idx) else np.zeros(0)
+                float(tele.weight))
 
     def assemble(self, q: np.ndarray, r: np.ndarray, rdot: np.ndarray, t: float) -> int:
         """Build this tick's problem; returns the non-finite-input mask (BAD_Q | BAD_R | ...)."""
         c = self.chain
-        return assemble(q, r, rdot, self._params(t), self.const, self._tele_idx, self._tele_v(),
-                        c.rows_f, c.rows_i, c.pose, self.ws)
+        return assemble(q, r, rdot, self._params(t), self.const, self._tele_idx,
+                        self.tasks.teleop.velocity_rad_s, c.rows_f, c.rows_i, c.pose, self.ws)
 
     def solve_osqp(self, q: np.ndarray, r: np.ndarray, rdot: np.ndarray, t: float,
                    solver: osqp_c.OsqpC) -> tuple[int, int, int, int, bool]:
         """Build and solve with OSQP's C API; see :func:`assemble_and_solve_osqp`."""
-        if self._osqp_args[-3] != solver.solver:  # the arguments that never change, bound once
+        bound, args = self._osqp
+        if bound is not solver:
             c = self.chain
-            self._osqp_args = (self.const, self._tele_idx, c.rows_f, c.rows_i, c.pose, self.ws,
-                               solver.solver, solver.x, solver.info)
-        return assemble_and_solve_osqp(q, r, rdot, self._params(t), self._tele_v(),
-                                       *self._osqp_args)
+            args = (self.const, self._tele_idx, c.rows_f, c.rows_i, c.pose, self.ws,
+                    solver.solver, solver.x, solver.info)
+            self._osqp = (solver, args)
+        return assemble_and_solve_osqp(q, r, rdot, self._params(t),
+                                       self.tasks.teleop.velocity_rad_s, *args)
 
     def solve(self, q: np.ndarray, r: np.ndarray, rdot: np.ndarray, t: float,
               max_iter: int) -> tuple[int, int]:
         """Build and solve with the compiled box QP; returns (mask, iterations or code < 0)."""
         c = self.chain
         return assemble_and_solve(q, r, rdot, self._params(t), self.const, self._tele_idx,
-                                  self._tele_v(), c.rows_f, c.rows_i, c.pose, self.ws,
+                                  self.tasks.teleop.velocity_rad_s, c.rows_f, c.rows_i, c.pose,
+                                  self.ws,
                                   self._state, max_iter)

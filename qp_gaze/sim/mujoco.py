@@ -303,19 +303,18 @@ class MujocoSim:
         end = sp0 + (k * h) * qdot
         ff = np.minimum(np.maximum(qdot, self._vel_lo), self._vel_hi)  # np.clip, cheaper
         free = (end >= self._sp_lo) & (end <= self._sp_hi)
+        split = False
         if not free.all():
             # a set-point sitting on its limit and pushed against it stays there: feed-forward
             # 0 all tick; one that reaches a limit during the tick needs the split below
             stuck = ((sp0 >= self._sp_hi) & (qdot >= 0)) | ((sp0 <= self._sp_lo) & (qdot <= 0))
-            if not (free | stuck).all():
-                self._step_into_limits(qdot, sp0, k)
-                self._steps += k
-                self._stale = True
-                return self.q
+            split = not (free | stuck).all()
             ff[stuck] = 0.0
-        # feed-forward constant over the tick: one call, MuJoCo ramps the set-points
-        d.ctrl[self._vs] = ff
-        mujoco.mj_step(m, d, nstep=k)
+        if split:
+            self._step_into_limits(qdot, sp0, k)
+        else:  # feed-forward constant over the tick: one call, MuJoCo ramps the set-points
+            d.ctrl[self._vs] = ff
+            mujoco.mj_step(m, d, nstep=k)
         self._steps += k
         self._stale = True
         return self.q
@@ -326,9 +325,10 @@ class MujocoSim:
         step that reaches the limit, 0 on it — stepped in runs of equal feed-forward."""
         h = self.h
         steps = np.arange(0, k + 1)[:, None] * h
-        ramp = np.clip(sp0 + steps * qdot, self._sp_lo, self._sp_hi)  # (k + 1) × n
+        free_ramp = sp0 + steps * qdot  # (k + 1) × n
+        ramp = np.clip(free_ramp, self._sp_lo, self._sp_hi)
         ff = np.diff(ramp, axis=0) / h
-        inside = (sp0 + steps * qdot >= self._sp_lo) & (sp0 + steps * qdot <= self._sp_hi)
+        inside = (free_ramp >= self._sp_lo) & (free_ramp <= self._sp_hi)
         ff = np.where(inside[:-1] & inside[1:], qdot, ff)  # exactly q̇ while free
         ff = np.clip(ff, self._vel_lo, self._vel_hi)
         m, d, avel = self.model, self.data, self._avel
