@@ -196,3 +196,18 @@ def test_compiled_tick_refuses_wrong_shapes(solver):
         with pytest.raises(ValueError, match="shape"):
             c.step(*args, 0.0)
     assert c.step(q, r, rdot, 0.0).ok
+
+
+def test_compiled_osqp_tick_after_reset_is_a_fresh_controller():
+    """reset() builds a new OSQP solver; the compiled tick must then use it, not the old one."""
+    s = make_system(overrides=[*KINEMATIC], mode="qp")
+    c = s.controller
+    fresh = make_system(overrides=[*KINEMATIC], mode="qp").controller
+    r, rdot = np.array([1.2, 0.2, 1.5]), np.array([0.0, 0.1, 0.0])
+    for _ in range(3):
+        c.step(s.q0, r, rdot, 0.0)
+        c.reset()
+    assert c._osqp_c is not None
+    for k in range(5):
+        a, b = c.step(s.q0, r, rdot, 0.01 * k), fresh.step(s.q0, r, rdot, 0.01 * k)
+        assert a.ok and np.array_equal(a.qdot, b.qdot)
