@@ -478,6 +478,7 @@ class BaseMotionConfig(_Strict):
     kind: Literal["fixed", "sinusoids", "walking"]
     axes: dict[Literal["x", "y", "z", "yaw", "pitch", "roll"], BaseAxisConfig]
     walking: WalkingConfig
+    compensate_acceleration: bool
 
 
 class ImuConfig(_Strict):

@@ -132,10 +132,6 @@ def _check_sim(cfg: Config, kind: str) -> None:
         if kind != "mujoco":
             raise cfg.error("base_motion.kind", "a moving base lives in the MuJoCo scene: use "
                             "sim.kind: mujoco (--sim mujoco, not --robot), or kind: fixed")
-        if cfg.perception.mode != "truth":
-            raise cfg.error("base_motion.kind", "a moving base needs perception.mode: truth "
-                            "(projected and rendered perception triangulate in the base "
-                            "frame, not yet in the world)")
     if kind == "robot":  # a robot's face: its own world (scene, occluder, model errors)
         if cfg.perception.mode == "projected":
             raise cfg.error("perception.mode", "a robot's face has no simulated cameras to "

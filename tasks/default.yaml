@@ -122,6 +122,8 @@ base_motion:             # the head's base (MuJoCo sim only): fixed | sinusoids 
     bob_m: 0.02
     yaw_rad: 0.05
     roll_rad: 0.02
+  compensate_acceleration: true  # the servos cancel the base's linear acceleration as they
+                         #   cancel gravity (from the specific force; qp_gaze/sim/base_motion.py)
 
 imu:                     # on the base, at its origin, axes of the base frame
   gyro_noise_rad_s: 0.0  # white noise σ per reading

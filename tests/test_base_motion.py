@@ -21,7 +21,7 @@ from qp_gaze.system import build
 from tests.conftest import TASKS
 
 YAW = TASKS / "base_yaw.yaml"
-SHORT = ["run.duration_s=1.5", "run.settle_s=0.5"]
+SHORT = ["run.duration_s=1.5", "run.settle_s=0.5", "perception.mode=truth"]
 
 
 def _narrow(summary: dict) -> dict:

@@ -12,7 +12,9 @@ Per vision frame (:meth:`Perception.observe`, at ``perception.rate_hz``):
    :func:`~qp_gaze.perception.segment.segment` (HSV threshold, largest blob);
 2. **triangulation** with the *controller's* camera poses (its kinematic model, compiled:
    :class:`~qp_gaze.kernels.chain.Chain` with the wide camera frames as rows) — so kinematic
-   model errors show up here, as on the robot — into a point, its stereo covariance (depth σ
+   model errors show up here, as on the robot — carried into the world by the base pose on a
+   moving base (``sim.base_pose()``, the robot's estimate of it: R_wc = R_wb·R_bc,
+   p_wc = R_wb·p_bc + p_wb, so the filter sees a world-fixed target stand still) — into a point, its stereo covariance (depth σ
    growing with depth², along the viewing ray) and whether its depth is confident
    (:mod:`~qp_gaze.perception.triangulate`); rays that do not meet ahead give a direction: a
    point 1 km along the cyclopean ray;
@@ -137,6 +139,26 @@ def project_frame(q: np.ndarray, rows_f: np.ndarray, rows_i: np.ndarray, pose: n
             for j in range(12):
                 sim_rows[i, j] = pose[cam_idx[i], j]
     return project_rows(sim_rows, k, x, uv)
+
+
+@njit(cache=True)
+def poses_to_world(pose: np.ndarray, rows: np.ndarray, R_wb: np.ndarray,
+                   p_wb: np.ndarray) -> None:
+    """pose[i] ← the world pose of the base-frame pose row pose[i] = [R_bc (row-major), p_bc],
+    i in ``rows``: R_wc = R_wb·R_bc, p_wc = R_wb·p_bc + p_wb (a moving base: the model's
+    camera poses live in the base frame, the triangulation in the world)."""
+    R, p = np.empty(9), np.empty(3)
+    for i in rows:
+        for a in range(3):
+            p[a] = p_wb[a]
+            for c in range(3):
+                p[a] += R_wb[a, c] * pose[i, 9 + c]
+                s = 0.0
+                for b in range(3):
+                    s += R_wb[a, b] * pose[i, 3 * b + c]
+                R[3 * a + c] = s
+        pose[i, :9] = R
+        pose[i, 9:12] = p
 
 
 @njit(cache=True)
@@ -390,6 +412,8 @@ class Perception:
         else:
             forward(self._full_q(q), chain.rows_f, chain.rows_i, chain.pose)
             uv, counts = self._pixels_rendered(sim)
+        if getattr(sim, "base_moving", False):  # the model's poses are in the base frame
+            poses_to_world(chain.pose, self._cam_idx, *sim.base_pose())
 
         r_meas = _NAN3
         residual = depth_sigma = float("nan")

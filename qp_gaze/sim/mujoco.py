@@ -273,6 +273,8 @@ class MujocoSim:
             self._bq = np.array([m.joint(j).qposadr[0] for j in bm.JOINTS], dtype=int)
             self._bd = np.array([m.joint(j).dofadr[0] for j in bm.JOINTS], dtype=int)
             self._barm = m.dof_armature[self._bd].copy()
+            self._hd = np.setdiff1d(np.arange(m.nv), self._bd)  # every other dof
+            self._acc, self._Ma = np.zeros(m.nv), np.zeros(m.nv)
             self._base_body = int(m.body("base_link").id)
             self._imu = {k: (int(m.sensor_adr[m.sensor(f"imu_{k}").id]),
                              int(m.sensor_dim[m.sensor(f"imu_{k}").id]))
@@ -551,6 +553,11 @@ class MujocoSim:
         d.qpos[self._bq] = q
         d.qvel[self._bd] = qd
         d.qfrc_applied[self._bd] = self._barm * qdd
+        if self.base_motion.compensate_acceleration:  # (M·a_b) on the head's dofs: the base's
+            a = self._acc  # linear acceleration, cancelled as gravity is (sim/base_motion.py)
+            a[self._bd[:3]] = qdd[:3]
+            mujoco.mj_mulM(self.model, d, self._Ma, a)
+            d.qfrc_applied[self._hd] = self._Ma[self._hd]
         self._stale = True
 
     # ------------------------------------------------------------------ the base and its IMU
