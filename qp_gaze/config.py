@@ -304,15 +304,16 @@ class StereoPixels(_Strict):
     right_px: Pixel
 
 
-_ACTIONS = ("look_at_point_m", "look_at_pixel", "look_at_stereo_pixels", "track", "block",
-            "release")
+_ACTIONS = ("look_at_point_m", "look_at_pixel", "look_at_stereo_pixels", "track", "stabilise",
+            "block", "release")
 
 
 class GazeCommand(_Strict):
     """One timed command of ``scenario.commands`` (at ``t_s``), exactly one action:
     ``look_at_point_m`` (a world point), ``look_at_pixel``, ``look_at_stereo_pixels`` (each
     turned into a world point when the command runs, with the head's pose then), ``track: true``
-    (follow the perceived target again), ``block`` / ``release`` (joints, or ``eyes`` /
+    (follow the perceived target again), ``stabilise: true`` (hold the point fixated now from
+    the IMU alone, :mod:`qp_gaze.perception.stabiliser`), ``block`` / ``release`` (joints, or ``eyes`` /
     ``neck`` for the robot's ``eye_joints`` / the others; ``release: [all]``)."""
 
     t_s: NonNegFloat
@@ -320,6 +321,7 @@ class GazeCommand(_Strict):
     look_at_pixel: PixelTarget | None = None
     look_at_stereo_pixels: StereoPixels | None = None
     track: Literal[True] | None = None
+    stabilise: Literal[True] | None = None
     block: list[str] | None = None
     release: list[str] | None = None
 

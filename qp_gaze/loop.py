@@ -25,6 +25,7 @@ from qp_gaze.camera import project
 from qp_gaze.controllers import ControlResult
 from qp_gaze.kernels.safety import safety_layer
 from qp_gaze.perception.imu import Imu
+from qp_gaze.perception.stabiliser import Stabiliser
 from qp_gaze.system import System
 
 VIOLATION_TOL = 1e-9  # [rad or m] a command beyond a limit by more than this is a violation
@@ -124,6 +125,10 @@ class Loop:
                     if getattr(system.sim, "base_moving", False) else None)
         self.imu_reading = None
         self._prev_twist: np.ndarray | None = None
+        # no visual target (asked, or lost on a moving base): the last fixated point, held
+        # from the IMU alone
+        self.stabiliser = Stabiliser(hold_on_loss=self.imu is not None)
+        self._no_twist = np.zeros(6)
         # what to look at, saccades, blocking, events (the Python API: loop.behaviour)
         self.behaviour = Behaviour(system.cfg, m, system.tasks, self.q)
         system.perception.prepare(system.sim)  # rendered: start the parallel render worker
@@ -171,6 +176,9 @@ class Loop:
             r_hat, rdot_hat = self._last_r, np.zeros(3)
         r_ref, rdot_ref, status = self.behaviour.reference(t, self.q, r_hat, rdot_hat,
                                                            est.status)
+        r_ref, rdot_ref, status = self.stabiliser.reference(
+            status, r_ref, rdot_ref,
+            self.imu_reading.twist if self.imu is not None else self._no_twist, self.dt)
         if status == "lost":
             res = self._return_to_rest()
             self.stats.lost_ticks += 1

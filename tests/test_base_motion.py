@@ -164,3 +164,54 @@ def test_a_fixed_base_is_unchanged_by_the_vor():
     a = run_experiment(TASKS / "default.yaml", base)
     b = run_experiment(TASKS / "default.yaml", [*base, "tasks.vor.enabled=true"])
     assert np.array_equal(np.asarray(a.log.q), np.asarray(b.log.q))
+
+
+# ------------------------------------------------------------------ stabilisation without vision
+
+WALK = TASKS / "walking.yaml"
+NARROW_F_PX = 1646.2572851104992  # the foveated head's narrow focal length
+
+
+def _gaze_deg(res, t0: float) -> np.ndarray:
+    """Per tick from t0: the larger angle of the two narrow cameras' optical axes off the target
+    [deg] (from its true pixel)."""
+    a = res.log.arrays()
+    idx = [res.log.cameras.index(c) for c in ("left_narrow", "right_narrow")]
+    e = np.linalg.norm(a["uv"][:, idx] - [320.0, 240.0], axis=2)
+    return np.degrees(np.arctan(e.max(axis=1) / NARROW_F_PX))[a["t"] >= t0]
+
+
+def _stabilise(extra=()):
+    return run_experiment(WALK, ["perception.mode=truth", "run.duration_s=2.0",
+                                 "run.settle_s=0.5", "scenario.commands=[{t_s: 0.5, "
+                                 "stabilise: true}]", *extra])
+
+
+def test_stabilise_holds_the_fixated_point_from_the_imu_alone():
+    """After ``stabilise`` the loop ignores perception (the target may move away: the gaze stays
+    on the world point fixated then), integrating the IMU's twist; a gyro bias b turns the held
+    point at |b| rad/s, as it would on a robot."""
+    res = _stabilise()
+    assert {"t": 0.5, "event": "command", "stabilise": True} in res.events
+    assert _gaze_deg(res, 0.5).max() < 0.1  # 10 s of it: 0.038° (README)
+    # perception is not listened to: a target that moves off after 0.6 s leaves the head
+    # exactly where it would have been
+    moved = _stabilise(["scenario.kind=waypoints", "scenario.times_s=[0.0,0.6,1.2]",
+                        "scenario.points_m=[[1.5,0.0,1.62],[1.5,0.0,1.62],[1.5,0.4,1.8]]"])
+    assert np.array_equal(np.asarray(moved.log.q), np.asarray(res.log.q))
+    assert not np.array_equal(np.asarray(moved.log.r), np.asarray(res.log.r))
+    # the bias: 0.01 rad/s about z over 1.5 s is 0.86°
+    drift = _gaze_deg(_stabilise(["imu.gyro_bias_rad_s=[0.0,0.0,0.01]"]), 0.5)[-1]
+    assert 0.6 < drift < 1.1
+
+
+def test_a_lost_target_on_a_moving_base_is_held_not_abandoned():
+    """Occluded longer than perception holds and predicts: on a moving base the stabiliser
+    keeps the gaze on the last fixated point instead of returning to rest."""
+    res = run_experiment(WALK, ["perception.mode=projected", "run.duration_s=2.0",
+                                "run.settle_s=0.5", "scenario.occlusion_s=[0.5,5.0]"])
+    a = res.log.arrays()
+    lost = np.array(res.log.perception) == "lost"
+    assert lost[a["t"] >= 1.3].all()  # 0.5 s + hold 0.2 s + predict 0.5 s
+    assert set(np.array(res.log.status)[lost]) == {"solved"}  # not "lost: returning to rest"
+    assert _gaze_deg(res, 1.3).max() < 0.2

@@ -15,6 +15,7 @@ Python API (``loop = qp_gaze.Loop(qp_gaze.build(cfg))``, ``b = loop.behaviour``)
     b.look_at_pixel("left_wide", (400, 260), depth_m=1.2)   # depth None: the current vergence
     b.look_at_stereo_pixels((400, 260), (380, 260))
     b.track()                                   # follow the perceived target again
+    b.stabilise()                               # hold the point fixated now, IMU alone
     b.block("neck"); b.release()                # joints, "eyes", "neck"; release(): all
     b.subscribe(print)                          # called with every event dict
     done = loop.wait_motion_done(timeout_s=2.0) # ticks the loop until motion_done
@@ -90,6 +91,7 @@ class Behaviour:
         self._script = list(cfg.scenario.commands)
         self._next = 0
         self.goal: np.ndarray | None = None  # a commanded point [m]; None: track perception
+        self.stabilising = False  # hold the fixated point without vision (stabilise())
         self._eye_head = next((t for t in tasks if isinstance(t, EyeHeadTask)), None)
         self._blocking = next((t for t in tasks if isinstance(t, BlockingTask)), None)
         self._t = 0.0
@@ -125,9 +127,19 @@ class Behaviour:
     def track(self) -> None:
         """Follow the perceived target again."""
         self.goal = None
+        self.stabilising = False
         self.saccades.cancel()
         self.detector.restart(self._t)
         self._emit({"t": self._t, "event": "command", "track": True})
+
+    def stabilise(self) -> None:
+        """Hold the gaze on the point fixated now without vision: from the IMU alone on a
+        moving base (:mod:`qp_gaze.perception.stabiliser`), still on a fixed one — until the
+        next command (``track()`` follows the perceived target again)."""
+        self.stabilising = True
+        self.saccades.cancel()
+        self.detector.restart(self._t)
+        self._emit({"t": self._t, "event": "command", "stabilise": True})
 
     def block(self, joints: str | Iterable[str]) -> list[str]:
         """Hold ``joints`` (names, ``eyes``, ``neck``) still from the next tick; returns the
@@ -179,6 +191,9 @@ class Behaviour:
                 self._emit({"t": t, "event": "command_failed", "index": self._next,
                             "error": str(exc)})
             self._next += 1
+        if self.stabilising:  # the loop's stabiliser holds the fixated point
+            self._r_goal = None
+            return r, rdot, "stabilise"
         if self.goal is not None:
             r, rdot, status = self.goal, np.zeros(3), "commanded"
         self._r_goal = r
@@ -209,6 +224,7 @@ class Behaviour:
 
     def _command(self, p: np.ndarray, details: dict) -> np.ndarray:
         self.goal = p
+        self.stabilising = False
         self.saccades.cancel()
         self.detector.restart(self._t)
         self._emit({"t": self._t, "event": "command", **details,
@@ -227,6 +243,8 @@ class Behaviour:
                                        c.look_at_stereo_pixels.right_px)
         elif a == "track":
             self.track()
+        elif a == "stabilise":
+            self.stabilise()
         elif a == "block":
             self.block(c.block)
         else:
