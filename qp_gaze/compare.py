@@ -12,6 +12,7 @@ cluster at ``address``; the same runs, the same numbers, in any order.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +34,7 @@ from qp_gaze.report import (
     main_sequence_figure,
     md_table,
     pixel_figure,
+    sweep_figure,
 )
 from qp_gaze.resources import TASKS
 from qp_gaze.sim.model_errors import ModelErrors, joint_offsets
@@ -167,7 +169,7 @@ def calibrated_head(seed: int, out: Path, poses: int = 20, quick: bool = False,
 
 
 EXPERIMENTS = ("distance_sweep", "nodding", "joint_limits", "far_targets", "saccades",
-               "model_errors", "calibration")
+               "moving_base", "model_errors", "calibration")
 
 
 def _calibrated_head_job(args: tuple[Any, ...]) -> dict[str, Any]:
@@ -581,6 +583,94 @@ class Compare:
             + "\n\n![main sequence](figures/saccades_main_sequence.png)\n"
             + ("![traces](figures/saccades_traces.png)\n" if windows else ""))
 
+    LATENCIES_MS = (0, 5, 10, 15, 20, 50, 100, 150, 200)  # --quick: (0, 20, 200)
+    GYRO_NOISE = (0.0, 0.005, 0.01, 0.02)  # --quick: (0, 0.01)
+
+    def moving_base(self) -> None:
+        """A head on a moving body (issue 16): the walking preset and a base yaw ±10° at 1 Hz,
+        VOR on and off, stabilisation without vision, IMU latency and noise sweeps."""
+        quick = self.quick
+        latencies = (0, 20, 200) if quick else self.LATENCIES_MS
+        gyro_noise = (0.0, 0.01) if quick else self.GYRO_NOISE
+        walk_extra = self._quick([], ["run.duration_s=1.5", "run.settle_s=0.5"])
+        walk = [Case("VOR", "qp"), Case("visual loop alone", "qp", ["tasks.vor.enabled=false"]),
+                Case("rotational VOR only", "qp", ["tasks.vor.translation=false"]),
+                Case("servos without the acceleration compensation", "qp",
+                     ["base_motion.compensate_acceleration=false"])]
+        res = {c.label: self._run("moving_base_walking", c, "walking.yaml", walk_extra,
+                                  render=c.label == "VOR") for c in walk}
+        T = 1.5 if quick else 10.0  # the stabilisation: after settling, the IMU alone for T
+        stab = Case("stabilised, IMU alone", "qp", [
+            "perception.mode=truth", f"run.duration_s={1.0 + T}", "run.settle_s=1.0",
+            "scenario.commands=[{t_s: 1.0, stabilise: true}]"])
+        stab_noisy = Case("stabilised, gyro σ 0.005 rad/s, bias 0.5 mrad/s per axis", "qp",
+                          [*stab.overrides, "imu.gyro_noise_rad_s=0.005",
+                           "imu.velocity_noise_m_s=0.002",
+                           "imu.gyro_bias_rad_s=[0.0005,0.0005,0.0005]"])
+        for c in (stab, stab_noisy):
+            res[c.label] = self._run("moving_base_walking", c, "walking.yaml", [])
+        yaw_extra = self._quick(["perception.mode=projected"],
+                                ["perception.mode=projected", "run.duration_s=1.5",
+                                 "run.settle_s=0.5"])
+        off = self._run("moving_base_yaw", Case("visual loop alone", "qp",
+                                                ["tasks.vor.enabled=false"]),
+                        "base_yaw.yaml", yaw_extra)
+        lat = [self._run("moving_base_yaw", Case(f"VOR, latency {ms} ms", "qp",
+                                                 [f"imu.latency_s={ms / 1000}"]),
+                         "base_yaw.yaml", yaw_extra) for ms in latencies]
+        noise = [self._run("moving_base_yaw", Case(f"VOR, gyro σ {s} rad/s", "qp",
+                                                   [f"imu.gyro_noise_rad_s={s}"]),
+                           "base_yaw.yaml", yaw_extra) for s in gyro_noise]
+
+        def narrow(r: Result) -> dict[str, Any]:
+            return r.summary["pixel_error"]["left_narrow"]
+
+        f = self.out / "figures"
+        off_px = narrow(off)["max_px"]
+        lat_px = [narrow(r)["max_px"] for r in lat]
+        sweep_figure(list(latencies), {"VOR": lat_px}, {"visual loop alone": off_px},
+                     f / "moving_base_latency.png", "Base yaw ±10° at 1 Hz: narrow error "
+                     "against the IMU's latency", "IMU latency [ms]", "max narrow error [px]")
+        sweep_figure(list(gyro_noise), {"VOR": [narrow(r)["slip_rms_px_s"] for r in noise]},
+                     {}, f / "moving_base_noise.png", "Base yaw: retinal slip against the "
+                     "gyro's noise", "gyro σ per reading [rad/s]", "retinal slip RMS [px/s]")
+        pixel_figure({k: (res[k].log, res[k].system.model) for k in ("VOR", "visual loop alone")},
+                     f / "moving_base_walking.png", "Walking preset: the target in the images",
+                     ("left_narrow",))
+        stops = next((ms for ms, px in zip(latencies, lat_px, strict=True)
+                      if px >= off_px), None)
+        self.summary["moving_base_vor_stops_helping_ms"] = stops
+
+        def row(label: str, r: Result) -> list[Any]:
+            n = narrow(r)
+            fx = r.system.model.cameras["left_narrow"].fx
+            return [label, n["max_px"], n["rms_px"], n["slip_rms_px_s"],
+                    math.degrees(math.atan(n["max_px"] / fx))]
+
+        rows = [row(f"walking, {k}", r) for k, r in res.items()]
+        rows += [row("base yaw, visual loop alone", off)]
+        rows += [row(f"base yaw, {c}", r) for c, r in
+                 zip([f"VOR, latency {ms} ms" for ms in latencies], lat, strict=True)]
+        rows += [row(f"base yaw, VOR, gyro σ {s} rad/s", r)
+                 for s, r in zip(gyro_noise, noise, strict=True)]
+        where = ("the VOR stops helping (its error reaches the visual loop's alone) at "
+                 f"{stops} ms" if stops is not None else "the VOR still helps at "
+                 f"{latencies[-1]} ms")
+        self.sections.append(
+            "## A head on a moving body (IMU, VOR, stabilisation)\n\n`tasks/walking.yaml` "
+            "(the walking preset under the head, a static target 1.5 m ahead; the VOR case "
+            "rendered, the others " + ("projected" if quick else "rendered") + "; the "
+            "stabilisation: true target until the `stabilise` command at 1 s, then "
+            f"{T:g} s of the IMU alone) and `tasks/base_yaw.yaml` (±10° at 1 Hz, projected "
+            "perception) for the sweeps. Narrow camera `left_narrow`; gaze [°] = the max "
+            "error's angle off the optical axis.\n\n"
+            + md_table(["case", "max narrow err [px]", "RMS narrow [px]",
+                        "retinal slip RMS [px/s]", "max gaze err [°]"], rows)
+            + f"\n\nIMU latency sweep: {where}.\n\n"
+            "![latency](figures/moving_base_latency.png)\n"
+            "![noise](figures/moving_base_noise.png)\n"
+            "![walking](figures/moving_base_walking.png)\n")
+
     # ------------------------------------------------------------------ all
 
     @classmethod
@@ -607,6 +697,8 @@ class Compare:
 
         runs = {"distance_sweep": 4, "nodding": 6, "joint_limits": 3,
                 "far_targets": 6, "saccades": 1,
+                "moving_base": 7 + (5 if self.quick else len(self.LATENCIES_MS)
+                                    + len(self.GYRO_NOISE)),
                 "model_errors": 2 * sum(self._heads(k) for k in self.KINDS),
                 "calibration": self.n_heads}
         total = sum(runs[k] for k in self.only)

@@ -313,8 +313,8 @@ class GazeCommand(_Strict):
     ``look_at_point_m`` (a world point), ``look_at_pixel``, ``look_at_stereo_pixels`` (each
     turned into a world point when the command runs, with the head's pose then), ``track: true``
     (follow the perceived target again), ``stabilise: true`` (hold the point fixated now from
-    the IMU alone, :mod:`qp_gaze.perception.stabiliser`), ``block`` / ``release`` (joints, or ``eyes`` /
-    ``neck`` for the robot's ``eye_joints`` / the others; ``release: [all]``)."""
+    the IMU alone, :mod:`qp_gaze.perception.stabiliser`), ``block`` / ``release`` (joints, or
+    ``eyes`` / ``neck`` for the robot's ``eye_joints`` / the others; ``release: [all]``)."""
 
     t_s: NonNegFloat
     look_at_point_m: Vec3 | None = None

@@ -90,6 +90,23 @@ def histogram_figure(values: dict[str, np.ndarray], path: Path, title: str, xlab
     return _save(fig, path)
 
 
+def sweep_figure(x: list[float], curves: dict[str, list[float]], lines: dict[str, float],
+                 path: Path, title: str, xlabel: str, ylabel: str) -> Path:
+    """Curves y(x) (markers) and horizontal reference lines (dashed): e.g. the narrow error
+    against the IMU's latency, with the visual loop alone as the line."""
+    fig, ax = plt.subplots(figsize=(6.5, 3.6))
+    for label, y in curves.items():
+        ax.plot(x, y, "o-", label=label)
+    for label, y in lines.items():
+        ax.axhline(y, linestyle="--", color="grey", label=label)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
 def md_table(header: list[str], rows: list[list]) -> str:
     def fmt(x) -> str:
         if isinstance(x, float):

@@ -128,10 +128,9 @@ def report_default_locks(source: str, locks: dict[str, float]) -> None:
 def _check_sim(cfg: Config, kind: str) -> None:
     """The checks of ``sim.kind`` against the rest of the file (before anything is built);
     for MuJoCo also that it imports (it refuses a ``MUJOCO_GL`` it does not know)."""
-    if cfg.base_motion.kind != "fixed":
-        if kind != "mujoco":
-            raise cfg.error("base_motion.kind", "a moving base lives in the MuJoCo scene: use "
-                            "sim.kind: mujoco (--sim mujoco, not --robot), or kind: fixed")
+    if cfg.base_motion.kind != "fixed" and kind != "mujoco":
+        raise cfg.error("base_motion.kind", "a moving base lives in the MuJoCo scene: use "
+                        "sim.kind: mujoco (--sim mujoco, not --robot), or kind: fixed")
     if kind == "robot":  # a robot's face: its own world (scene, occluder, model errors)
         if cfg.perception.mode == "projected":
             raise cfg.error("perception.mode", "a robot's face has no simulated cameras to "

@@ -14,10 +14,10 @@ Per vision frame (:meth:`Perception.observe`, at ``perception.rate_hz``):
    :class:`~qp_gaze.kernels.chain.Chain` with the wide camera frames as rows) — so kinematic
    model errors show up here, as on the robot — carried into the world by the base pose on a
    moving base (``sim.base_pose()``, the robot's estimate of it: R_wc = R_wb·R_bc,
-   p_wc = R_wb·p_bc + p_wb, so the filter sees a world-fixed target stand still) — into a point, its stereo covariance (depth σ
-   growing with depth², along the viewing ray) and whether its depth is confident
-   (:mod:`~qp_gaze.perception.triangulate`); rays that do not meet ahead give a direction: a
-   point 1 km along the cyclopean ray;
+   p_wc = R_wb·p_bc + p_wb, so the filter sees a world-fixed target stand still) — into a
+   point, its stereo covariance (depth σ growing with depth², along the viewing ray) and
+   whether its depth is confident (:mod:`~qp_gaze.perception.triangulate`); rays that do not
+   meet ahead give a direction: a point 1 km along the cyclopean ray;
 3. the **constant-velocity Kalman filter** (:class:`~qp_gaze.perception.filter.TargetFilter`)
    with that covariance (+ its floor σ_m²·I), which starts afresh
    - when the target was "lost";
