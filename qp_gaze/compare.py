@@ -168,6 +168,19 @@ def calibrated_head(seed: int, out: Path, poses: int = 20, quick: bool = False,
     return result
 
 
+def vor_stops_helping_ms(latencies_ms: list[float], vor_px: list[float], alone_px: float
+                         ) -> float | None:
+    """The IMU latency [ms] at which the VOR's error reaches the visual loop's alone, linearly
+    interpolated between the sweep's points (None: it stays below over the sweep)."""
+    for k, (ms, px) in enumerate(zip(latencies_ms, vor_px, strict=True)):
+        if px >= alone_px:
+            if k == 0:
+                return float(ms)
+            m0, p0 = latencies_ms[k - 1], vor_px[k - 1]
+            return float(m0 + (ms - m0) * (alone_px - p0) / (px - p0))
+    return None
+
+
 EXPERIMENTS = ("distance_sweep", "nodding", "joint_limits", "far_targets", "saccades",
                "moving_base", "model_errors", "calibration")
 
@@ -618,6 +631,10 @@ class Compare:
         lat = [self._run("moving_base_yaw", Case(f"VOR, latency {ms} ms", "qp",
                                                  [f"imu.latency_s={ms / 1000}"]),
                          "base_yaw.yaml", yaw_extra) for ms in latencies]
+        comp = [self._run("moving_base_yaw", Case(f"VOR, latency {ms} ms compensated", "qp",
+                                                  [f"imu.latency_s={ms / 1000}",
+                                                   "imu.compensate_latency=true"]),
+                          "base_yaw.yaml", yaw_extra) for ms in latencies]
         noise = [self._run("moving_base_yaw", Case(f"VOR, gyro σ {s} rad/s", "qp",
                                                    [f"imu.gyro_noise_rad_s={s}"]),
                            "base_yaw.yaml", yaw_extra) for s in gyro_noise]
@@ -628,7 +645,9 @@ class Compare:
         f = self.out / "figures"
         off_px = narrow(off)["max_px"]
         lat_px = [narrow(r)["max_px"] for r in lat]
-        sweep_figure(list(latencies), {"VOR": lat_px}, {"visual loop alone": off_px},
+        comp_px = [narrow(r)["max_px"] for r in comp]
+        sweep_figure(list(latencies), {"VOR": lat_px, "VOR, latency compensated": comp_px},
+                     {"visual loop alone": off_px},
                      f / "moving_base_latency.png", "Base yaw ±10° at 1 Hz: narrow error "
                      "against the IMU's latency", "IMU latency [ms]", "max narrow error [px]")
         sweep_figure(list(gyro_noise), {"VOR": [narrow(r)["slip_rms_px_s"] for r in noise]},
@@ -637,9 +656,10 @@ class Compare:
         pixel_figure({k: (res[k].log, res[k].system.model) for k in ("VOR", "visual loop alone")},
                      f / "moving_base_walking.png", "Walking preset: the target in the images",
                      ("left_narrow",))
-        stops = next((ms for ms, px in zip(latencies, lat_px, strict=True)
-                      if px >= off_px), None)
-        self.summary["moving_base_vor_stops_helping_ms"] = stops
+        stops = vor_stops_helping_ms(list(latencies), lat_px, off_px)
+        stops_comp = vor_stops_helping_ms(list(latencies), comp_px, off_px)
+        self.summary["moving_base_vor_stops_helping_ms"] = {"raw": stops,
+                                                            "compensated": stops_comp}
 
         def row(label: str, r: Result) -> list[Any]:
             n = narrow(r)
@@ -651,15 +671,23 @@ class Compare:
         rows += [row("base yaw, visual loop alone", off)]
         rows += [row(f"base yaw, {c}", r) for c, r in
                  zip([f"VOR, latency {ms} ms" for ms in latencies], lat, strict=True)]
+        rows += [row(f"base yaw, {c}", r) for c, r in
+                 zip([f"VOR, latency {ms} ms, compensated" for ms in latencies], comp,
+                     strict=True)]
         rows += [row(f"base yaw, VOR, gyro σ {s} rad/s", r)
                  for s, r in zip(gyro_noise, noise, strict=True)]
-        where = ("the VOR stops helping (its error reaches the visual loop's alone) at "
-                 f"{stops} ms" if stops is not None else "the VOR still helps at "
-                 f"{latencies[-1]} ms")
+        def at(ms: float | None) -> str:
+            return (f"at {ms:.0f} ms (interpolated)" if ms is not None
+                    else f"beyond {latencies[-1]} ms")
+
+        where = ("the VOR stops helping (its max error reaches the visual loop's alone, "
+                 f"{off_px:.0f} px) {at(stops)} of IMU latency; with the latency compensated "
+                 f"(`imu.compensate_latency`) {at(stops_comp)}")
         self.sections.append(
             "## A head on a moving body (IMU, VOR, stabilisation)\n\n`tasks/walking.yaml` "
-            "(the walking preset under the head, a static target 1.5 m ahead; the VOR case "
-            "rendered, the others " + ("projected" if quick else "rendered") + "; the "
+            "(the walking preset under the head, a static target 1.5 m ahead; "
+            + ("the VOR case rendered, the others projected" if quick else "rendered")
+            + "; the "
             "stabilisation: true target until the `stabilise` command at 1 s, then "
             f"{T:g} s of the IMU alone) and `tasks/base_yaw.yaml` (±10° at 1 Hz, projected "
             "perception) for the sweeps. Narrow camera `left_narrow`; gaze [°] = the max "
@@ -697,7 +725,7 @@ class Compare:
 
         runs = {"distance_sweep": 4, "nodding": 6, "joint_limits": 3,
                 "far_targets": 6, "saccades": 1,
-                "moving_base": 7 + (5 if self.quick else len(self.LATENCIES_MS)
+                "moving_base": 7 + (8 if self.quick else 2 * len(self.LATENCIES_MS)
                                     + len(self.GYRO_NOISE)),
                 "model_errors": 2 * sum(self._heads(k) for k in self.KINDS),
                 "calibration": self.n_heads}

@@ -485,13 +485,15 @@ class BaseMotionConfig(_Strict):
 
 class ImuConfig(_Strict):
     """The IMU on the head's base (MuJoCo gyro, accelerometer, orientation and the base's
-    linear velocity): white noise σ per reading, a constant gyro bias, a latency."""
+    linear velocity): white noise σ per reading, a constant gyro bias, a latency (with
+    ``compensate_latency`` the loop extrapolates the twist over it)."""
 
     gyro_noise_rad_s: Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)]
     gyro_bias_rad_s: Vec3
     accel_noise_m_s2: Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)]
     velocity_noise_m_s: Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)]
     latency_s: Annotated[float, Field(ge=0, le=0.5, allow_inf_nan=False)]
+    compensate_latency: bool
 
 
 class SimConfig(_Strict):

@@ -125,6 +125,9 @@ class Loop:
                     if getattr(system.sim, "base_moving", False) else None)
         self.imu_reading = None
         self._prev_twist: np.ndarray | None = None
+        imu_cfg = system.cfg.imu  # the twist's lead [ticks]: half a tick (the held command's
+        # middle), plus the IMU's latency where the loop compensates it
+        self._lead = 0.5 + (imu_cfg.latency_s / self.dt if imu_cfg.compensate_latency else 0.0)
         # no visual target (asked, or lost on a moving base): the last fixated point, held
         # from the IMU alone
         self.stabiliser = Stabiliser(hold_on_loss=self.imu is not None)
@@ -165,10 +168,11 @@ class Loop:
             self.imu_reading = self.imu.read(t)
             tw = self.imu_reading.twist
             # the command is held over the tick [t, t + dt]: feed forward the twist expected
-            # at its middle (extrapolated from the last two readings)
+            # at its middle (extrapolated from the last two readings; with compensate_latency
+            # also over the IMU's latency)
             prev = self._prev_twist if self._prev_twist is not None else tw
             self._prev_twist = tw
-            s.controller.set_base_twist(tw + 0.5 * (tw - prev))
+            s.controller.set_base_twist(tw + self._lead * (tw - prev))
         if _all_finite(r_hat, rdot_hat):
             self._last_r = r_hat
         else:  # never hand NaN to a controller: hold the last finite estimate

@@ -131,6 +131,8 @@ imu:                     # on the base, at its origin, axes of the base frame
   accel_noise_m_s2: 0.0
   velocity_noise_m_s: 0.0  # the base's linear velocity (the robot's state estimate)
   latency_s: 0.0         # every reading is this old
+  compensate_latency: false  # the loop extrapolates the twist over latency_s (from the last
+                         #   two readings; amplifies the noise by latency/tick)
 
 sim:
   kind: kinematic        # kinematic | mujoco

@@ -73,6 +73,20 @@ def test_the_driven_base_follows_its_motion_and_the_imu_reads_it():
     sim.close()
 
 
+@pytest.mark.parametrize("compensate", [True, False])
+def test_the_servos_cancel_the_base_acceleration_as_they_cancel_gravity(compensate):
+    """A lateral sway of 3 cm at 1.8 Hz under a head commanded to stand still: with the
+    compensation (M·a on the head's joints) the neck roll does not sag; without it, it does."""
+    cfg = load_config(YAW, ["base_motion.axes={y: {amplitude: 0.03, frequency_hz: 1.8, "
+                            "phase_rad: 0.0}}",
+                            f"base_motion.compensate_acceleration={str(compensate).lower()}"])
+    system = build(cfg)
+    sim, n = system.sim, system.model.n_joints
+    worst = max(float(np.max(np.abs(sim.step(np.zeros(n), 0.01)))) for _ in range(60))
+    sim.close()
+    assert (worst < 1e-5) if compensate else (worst > 1e-3)
+
+
 def test_a_fixed_base_leaves_the_scene_welded():
     system = build(load_config(TASKS / "default.yaml", ["sim.kind=mujoco"]))
     sim = system.sim
@@ -139,16 +153,23 @@ def test_vor_acts_on_the_numpy_path_too(extra):
     assert _narrow(off)["max_px"] > 10 * _narrow(on)["max_px"]
 
 
-def test_walking_preset_with_vor_stays_within_three_pixels():
-    on = _run(TASKS / "walking.yaml")
+def test_walking_preset_with_vor_stays_within_three_pixels_seen_by_the_wide_cameras():
+    """Rendered perception on the moving base: the wide cameras' poses in the world depend on
+    the base pose (the triangulation and the filter in the world, the controller in the base
+    frame). The visual loop alone is as bad whatever perception (47 px in 4 s)."""
+    on = _run(TASKS / "walking.yaml", ["perception.mode=rendered"])
+    assert set(on["perception_ticks"]) == {"seen"}
     off = _run(TASKS / "walking.yaml", ["tasks.vor.enabled=false"])
     assert _narrow(on)["max_px"] <= 3.0
+    assert _narrow(on)["slip_rms_px_s"] <= 12.0  # 8.1 px/s over 4 s (README)
     assert _narrow(off)["max_px"] > 10 * _narrow(on)["max_px"]
 
 
-def test_imu_latency_degrades_the_vor():
+def test_imu_latency_degrades_the_vor_and_its_compensation_wins_most_back():
     err = [_narrow(_run(extra=[f"imu.latency_s={tau}"]))["max_px"] for tau in (0.0, 0.02)]
     assert err[1] > 1.5 * err[0]
+    comp = _narrow(_run(extra=["imu.latency_s=0.02", "imu.compensate_latency=true"]))["max_px"]
+    assert comp < 0.3 * err[1]  # 21 → 3.5 px (4 s, README)
 
 
 def test_the_vor_uses_the_imu_gyro_bias_and_all():

@@ -11,12 +11,21 @@ import pytest
 from qp_gaze.cli import main
 
 
+def test_where_the_vor_stops_helping_is_interpolated():
+    from qp_gaze.compare import vor_stops_helping_ms
+
+    assert vor_stops_helping_ms([0, 100, 200], [1.0, 100.0, 200.0], 150.0) == 150.0
+    assert vor_stops_helping_ms([0, 100], [1.0, 100.0], 150.0) is None
+    assert vor_stops_helping_ms([0, 100], [160.0, 200.0], 150.0) == 0.0
+
+
 def test_quick_compare_writes_a_report_whose_figures_exist_and_numbers_parse(tmp_path):
     out = tmp_path / "cmp"
     assert main(["compare", "--quick", "--out", str(out), "--quiet"]) == 0
     report = (out / "report.md").read_text()
     for section in ("Distance sweep", "Nodding", "Joint limits", "Far targets",
-                    "Saccades and eye–head coordination", "Model errors", "Calibration"):
+                    "Saccades and eye–head coordination", "Model errors", "Calibration",
+                    "A head on a moving body (IMU, VOR, stabilisation)"):
         assert f"## {section}" in report
     figures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", report)
     assert len(figures) >= 6
@@ -48,6 +57,15 @@ def test_quick_compare_writes_a_report_whose_figures_exist_and_numbers_parse(tmp
     for label in ("qp", "qp strict", "pinv", "placo", "qp, projected perception", "qp, MuJoCo"):
         assert max(far[label]) <= 0.1, (label, far[label])
     assert "Δ = right − left pan zero" in report
+    # the moving base: the VOR against the visual loop alone, per case narrow error and slip
+    walk = {k: v["pixel_error"]["left_narrow"] for k, v in summary["moving_base_walking"].items()}
+    assert walk["visual loop alone"]["max_px"] > 20 * walk["VOR"]["max_px"]
+    assert walk["VOR"]["slip_rms_px_s"] < 10.0
+    assert walk["stabilised, IMU alone"]["max_px"] < 3.0
+    yaw = summary["moving_base_yaw"]
+    assert (yaw["VOR, latency 20 ms compensated"]["pixel_error"]["left_narrow"]["max_px"]
+            < yaw["VOR, latency 20 ms"]["pixel_error"]["left_narrow"]["max_px"])
+    assert 150 < summary["moving_base_vor_stops_helping_ms"]["raw"] < 200
     # the calibration study's short version: one head, before and after its own calibration
     (head,) = summary["calibration"]["heads"]
     px = head["narrow_max_px"]

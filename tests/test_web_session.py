@@ -104,3 +104,36 @@ def test_gaze_folder_blocking_presets_and_pixel_targets(session):
         session.set_blocking("ears only")
     with pytest.raises(ValueError, match="unknown camera"):
         session.look_at_pixel("nose", (1.0, 2.0))
+
+
+def test_moving_base_switch_amplitude_and_vor(session):
+    """The walking base restarts the file with its base joints (scaled amplitudes, clamped on
+    the server); the VOR switch acts on the running loop and survives the restart."""
+    session.load_file("default.yaml")
+    session.set_target([1.5, 0.0, 1.62])
+    session.set_vor(True)
+    assert session.system.tasks.vor.enabled
+    session.set_base_motion(on=True, scale=5.0)  # beyond the range: clamped to 2
+    assert session.base_scale == settings.BASE_SCALE_MAX
+    assert "clamped" in session.message or session.message.startswith("walking base")
+    cfg = session.cfg
+    assert session.system.sim.base_moving and cfg.base_motion.kind == "walking"
+    assert cfg.base_motion.walking.bob_m == pytest.approx(2 * 0.02)
+    assert session.system.tasks.vor.enabled  # kept across the restart
+    session.set_target([1.5, 0.0, 1.62])
+    for _ in range(150):
+        session.tick()
+    assert max(session.narrow_errors(session.snapshot.uv)) < 5.0
+    R, p = session.snapshot.base
+    assert abs(p[2]) > 0 or not np.allclose(R, np.eye(3))  # the base moves under the head
+    for bad in ("yes", float("nan"), None):
+        with pytest.raises(ValueError):
+            session.set_vor(bad)
+    with pytest.raises(ValueError):
+        session.set_base_motion(scale=float("nan"))
+    session.set_vor(False)
+    assert not session.system.tasks.vor.enabled
+    session.set_base_motion(on=False)
+    assert not session.system.sim.base_moving
+    session.set_vor(True)
+    session.vor = None  # the next tests get the task files' own VOR setting

@@ -194,6 +194,12 @@ class HeadScene:
                 half = 0.5 * value
                 node.wxyz = np.array([math.cos(half), *(joint.axis * math.sin(half))])
 
+    def place(self, R: np.ndarray, p: np.ndarray) -> None:
+        """Put the root link at (R, p) in the world (a moving base)."""
+        root = self._handles[0]
+        root.wxyz = vtf.SO3.from_matrix(np.asarray(R, float)).wxyz
+        root.position = np.asarray(p, float)
+
     def set_visible(self, visible: bool) -> None:
         self._handles[0].visible = visible
 

@@ -11,9 +11,10 @@ import numpy as np
 import viser
 
 from qp_gaze.controllers import MODES
-from web.inputs import Gate, choice, real
+from web.inputs import Gate, choice, flag, real
 from web.session import Session, View
 from web.settings import (
+    BASE_SCALE_MAX,
     BLOCKING_PRESETS,
     COMPARE_OFF,
     EXPERIMENTS,
@@ -80,6 +81,17 @@ class Panel(View):
                     "Use calibration", s.use_calibration,
                     hint="the controller's model and the triangulation use the calibration")
                 self.calibration_md = gui.add_markdown(s.calibration_status)
+            with gui.add_folder("Moving base"):
+                self.base_cb = gui.add_checkbox(
+                    "Walking base", s.base_walking,
+                    hint="the walking preset under the head: sway, bob, trunk yaw and roll "
+                         "(restarts the loop)")
+                self.base_scale = gui.add_slider("Amplitude (× preset)", 0.0, BASE_SCALE_MAX,
+                                                 0.1, s.base_scale)
+                self.vor_cb = gui.add_checkbox(
+                    "VOR", s.vor_enabled,
+                    hint="the IMU's base twist as the gaze task's feed-forward (off: the "
+                         "visual loop alone)")
             with gui.add_folder("Target [m]"):
                 r = s.system.scenario.target(s.loop.t)[0]
                 self.target_in = gui.add_vector3(
@@ -198,6 +210,12 @@ class Panel(View):
             button.on_click(lambda _e, f=file: gate(s.play, f))
         self.reset_button.on_click(lambda _e: gate(s.reset))
         self.errors_cb.on_update(lambda _e: gate(s.set_model_errors, self.errors_cb.value))
+        # set_base_motion reads None as "leave it": a None from the GUI must not mean that
+        self.base_cb.on_update(lambda _e: gate(lambda v: s.set_base_motion(
+            on=flag(v, "base motion")), self.base_cb.value))
+        self.base_scale.on_update(lambda _e: gate(lambda v: s.set_base_motion(
+            scale=real(v, "base motion scale")), self.base_scale.value))
+        self.vor_cb.on_update(lambda _e: gate(s.set_vor, self.vor_cb.value))
         self.calibrate_button.on_click(lambda _e: gate(s.calibrate))
         self.calibration_cb.on_update(
             lambda _e: gate(s.set_use_calibration, self.calibration_cb.value))
@@ -240,6 +258,9 @@ class Panel(View):
         self._assign(self.file_dd, s.file_label)
         self._assign(self.perception_dd, s.perception_mode)
         self._assign(self.errors_cb, s.model_errors)
+        self._assign(self.base_cb, s.base_walking)
+        self._assign(self.base_scale, round(float(s.base_scale), 3))
+        self._assign(self.vor_cb, s.vor_enabled)
         self._assign(self.calibration_cb, s.use_calibration)
         self.calibration_md.content = s.calibration_status
         nod = tasks.nodding

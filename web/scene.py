@@ -145,6 +145,8 @@ class Scene(View):
         with self.server.atomic():
             if self.head is not None:
                 self.head.pose(self._joint_values(m.joint_names, snap.sim_q))
+                if snap.base is not None:
+                    self.head.place(*snap.base)
             for name, (R, p) in snap.poses.items():
                 f = self.frustums.get(name)
                 if f is not None:

@@ -30,6 +30,7 @@ from web import task_files
 from web.calibration import CalibrationJob
 from web.inputs import choice, clamp, finite3, flag, real, seq
 from web.settings import (
+    BASE_SCALE_MAX,
     BLOCKING_PRESETS,
     CALIBRATION_POSES,
     COMPARE_OFF,
@@ -72,6 +73,7 @@ class Snapshot:
     compare_links: np.ndarray | None = None
     r_est: np.ndarray | None = None  # the perception's estimate (loop.estimate), if any
     perception: str = ""
+    base: tuple[np.ndarray, np.ndarray] | None = None  # (R_wb, p_wb): the head's base pose
 
 
 @dataclass
@@ -140,6 +142,9 @@ class Session:
         self.compare_mode = COMPARE_OFF
         self.perception_mode: str | None = None  # None: the file's (rendered → projected)
         self.model_errors = False  # the switch: the study's errors on the simulated head
+        self.base_walking = False  # the switch: the walking preset under the head
+        self.base_scale = 1.0  # its amplitudes × this (0 … BASE_SCALE_MAX)
+        self.vor: bool | None = None  # the VOR switch (None: the task file's)
         self.calibration: Path | None = None  # the last calibration made here
         self.calibration_robot: str | None = None  # the robot file it was made for
         self.use_calibration = False  # the controller's model uses it
@@ -184,6 +189,15 @@ class Session:
         if perception is None:
             perception = DEMO_PERCEPTION[cfg.perception.mode]
         out = [f"perception.mode={perception}"]
+        if self.base_walking:
+            w = cfg.base_motion.walking
+            k = self.base_scale
+            out += ["base_motion.kind=walking", f"base_motion.walking.sway_m={k * w.sway_m}",
+                    f"base_motion.walking.bob_m={k * w.bob_m}",
+                    f"base_motion.walking.yaw_rad={k * w.yaw_rad}",
+                    f"base_motion.walking.roll_rad={k * w.roll_rad}"]
+        if self.vor is not None and getattr(cfg.tasks, "vor", None) is not None:  # the switch
+            out.append(f"tasks.vor.enabled={str(self.vor).lower()}")
         if self.model_errors:
             out += study_overrides(MODEL_ERRORS_SEED)
         if self.use_calibration and self.calibration is not None:
@@ -257,6 +271,7 @@ class Session:
                     "principal_px"):
             setattr(cfg.model_errors, key, 0.0)
         cfg.calibration = None  # of the perturbed head; the compare head is the nominal one
+        cfg.base_motion.kind = "fixed"  # a kinematic sim has no base to move
         cfg.sim.kind = "kinematic"
         s = build(cfg, mode=mode, sim="kinematic")
         s.tasks = self.system.tasks  # nodding, teleop, weights: one set for both heads
@@ -313,6 +328,7 @@ class Session:
             uv = np.full((len(m.cameras), 2), np.nan)
             status, tick_s = "not started", 0.0
         poses = {c: sim.camera_pose(c) for c in m.cameras}
+        base = getattr(sim, "base_pose", None)
         axis = np.asarray(self.cfg.robot.optical_axis, float)
         n = m.n_joints
         tips = []
@@ -321,6 +337,8 @@ class Session:
             tips.append(p + lp.q[n + e] * (R @ axis))
         snap = Snapshot(self.gen, lp.t, lp.q.copy(), sim.q, np.asarray(r, float).copy(),
                         np.asarray(uv, float), status, tick_s, poses, tips)
+        if base is not None:
+            snap.base = base()
         est = getattr(lp, "estimate", None)
         if est is not None:
             snap.r_est = np.asarray(est.r, float).copy()
@@ -550,6 +568,49 @@ class Session:
                         "mounts ±1°, focal ±2 %, principal points ±5 px)" if on else
                         "model errors off")
         self.show_settings()
+
+    # ------------------------------------------------------------------ moving base, VOR
+
+    def set_base_motion(self, on=None, scale=None) -> None:
+        """The walking preset under the head on or off, its amplitudes × ``scale`` (0–2,
+        clamped); None leaves a value as it is. Restarts the current file (the MuJoCo scene
+        gets its base joints); the previous settings stay if that fails."""
+        before = (self.base_walking, self.base_scale)
+        if on is not None:
+            self.base_walking = flag(on, "base motion")
+        if scale is not None:
+            self.base_scale = self._clamped(scale, 0.0, BASE_SCALE_MAX, "base motion scale")
+        if (self.base_walking, self.base_scale) == before or not (self.base_walking
+                                                                  or before[0]):
+            self.show_settings()
+            return
+        try:
+            self._load_and_report(self.tasks_path, play=self.playing is not None,
+                                  perception=self.perception_mode)
+        except (QpGazeError, ValueError):
+            self.base_walking, self.base_scale = before
+            self.show_settings()
+            raise
+        self.message = (f"walking base × {self.base_scale:g}" if self.base_walking
+                        else "base fixed")
+        self.show_settings()
+
+    def set_vor(self, on) -> None:
+        """The VOR (the IMU's base twist as the gaze task's feed-forward) on or off, in the
+        running loop; kept across restarts."""
+        on = flag(on, "VOR")
+        with self.lock:
+            vor = self.system.tasks.get("vor")
+            if vor is None:
+                raise ValueError("this task file has no vor task (tasks: vor: {kind: vor})")
+            vor.enabled = on
+            self.vor = on
+        self.show_settings()
+
+    @property
+    def vor_enabled(self) -> bool:
+        vor = self.system.tasks.get("vor")
+        return bool(vor is not None and vor.enabled)
 
     def set_use_calibration(self, on) -> None:
         """Let the controller's model use the last calibration (or not); restarts the file."""

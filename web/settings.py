@@ -46,6 +46,9 @@ CALIBRATION_POSES = 20
 WORKSPACE = np.array([[0.15, 6.0], [-3.0, 3.0], [0.0, 3.5]])
 WORKSPACE_TEXT = "x 0.15–6, y ±3, z 0–3.5 m"
 NOD_FREQ_MAX_HZ = 2.0
+# The base-motion switch puts the walking preset (tasks/default.yaml's base_motion.walking)
+# under the head, its amplitudes × a scale in [0, BASE_SCALE_MAX] (restarts the loop).
+BASE_SCALE_MAX = 2.0
 TELEOP_MAX_RAD_S = 0.5
 TELEOP_DEFAULT_WEIGHT = 0.01  # used when the task file gives teleop no weight
 # (task, attribute) → (min, max) for the tuning inputs; bools are listed with None.
