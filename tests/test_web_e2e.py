@@ -104,6 +104,17 @@ def test_page_loads_and_drives_the_loop(demo, page):
     wait_for(lambda: abs(float(row_inputs(page, "Target").nth(1).input_value()) + 0.2) < 1e-6,
              what="the GUI showing the dragged target")
 
+    # the moving base: the VOR switch acts on the running loop, the walking base restarts it
+    page.get_by_label("VOR", exact=True).check()
+    wait_for(lambda: demo.session.system.tasks.vor.enabled, what="the VOR on")
+    page.get_by_label("Walking base", exact=True).check()
+    wait_for(lambda: demo.session.system.sim.base_moving, what="the walking base")
+    assert demo.session.system.tasks.vor.enabled  # kept across the restart
+    wait_for(lambda: demo.session.snapshot is not None
+             and demo.session.snapshot.gen == demo.session.gen
+             and demo.session.snapshot.base is not None
+             and abs(demo.session.snapshot.base[1][2]) > 1e-4, what="the base moving")
+
     time.sleep(1.5)  # let the plots fill
     for close in page.locator(".mantine-Notification-closeButton").all():
         close.click()
