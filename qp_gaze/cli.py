@@ -86,7 +86,7 @@ def _parser() -> argparse.ArgumentParser:
 
     swp = _command(sub, "sweep", "many runs of one task file (grid, random draws, repeats) on "
                    "local cores or a Dask cluster → results.csv, report.md", cmd_sweep)
-    swp.add_argument("sweep", type=Path, help="a sweep file, e.g. tasks/sweeps/gains.yaml")
+    swp.add_argument("sweep", type=Path, help="a sweep file, e.g. tasks/sweeps/example.yaml")
     swp.add_argument("--out", type=Path, default=None, help="output folder (default: "
                      "out/<name>); re-running skips the runs already done there")
     swp.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -236,7 +236,10 @@ def build(cfg: Config, mode: str | None = None, sim: str | None = None,
     if placo_loads:  # its refusals of task shapes are the task file's, not the URDF's
         from qp_gaze.controllers.placo import check_tasks
 
-        check_tasks(tasks)
+        try:
+            check_tasks(tasks)
+        except ConfigError as exc:
+            raise _reattributed(cfg, exc) from None
     try:
         with guard:
             controller = make_controller(cfg.controller, model, tasks, cfg.robot, mode)

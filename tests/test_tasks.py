@@ -350,10 +350,11 @@ def test_bounds_task_blocks_joints_hard(mode, extra):
 
 
 def test_pinv_refuses_bounds_and_placo_refuses_general_rows():
-    with pytest.raises(ValueError, match=r"pinv has no hard bounds.*block"):
+    """Both are the task file's errors (ConfigError: one line, exit 2), on controller.mode."""
+    with pytest.raises(ConfigError, match=r"controller.mode: pinv has no hard bounds.*block"):
         _system(SHAPES["bounds"], "pinv")
     couple = ["tasks.couple={kind: test_couple, weight: 0.1}"]
-    with pytest.raises(ValueError, match=r"placo mode maps.*couple.*general rows"):
+    with pytest.raises(ConfigError, match=r"controller.mode: placo mode maps.*couple.*general"):
         _system(couple, "placo")
     s = _system(couple, "qp")  # qp and pinv take general rows (numpy path)
     q, r, rdot, t = _state(s)

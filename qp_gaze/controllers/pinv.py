@@ -20,6 +20,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from qp_gaze.controllers.base import Controller, ControlResult, all_finite
+from qp_gaze.errors import ConfigError
 from qp_gaze.model import HeadModel
 from qp_gaze.tasks import TaskRows, TaskSet, TickState
 
@@ -92,8 +93,8 @@ class PinvController(Controller):
         super().__init__(model, tasks, dt, joint_weights)
         bounded = [t.name for t in tasks.bounds if not getattr(t, "holds", False)]
         if bounded:
-            raise ValueError(f"pinv has no hard bounds; tasks {bounded} give bounds: use "
-                             "controller mode qp")
+            raise ConfigError("", "controller.mode", f"pinv has no hard bounds; tasks "
+                              f"{bounded} give bounds: use controller mode qp")
         self.damping = damping
         self.singular_threshold = singular_threshold
         self.scale_to_velocity_limits = scale_to_velocity_limits

@@ -29,6 +29,7 @@ import numpy as np
 import placo
 
 from qp_gaze.controllers.base import Controller, ControlResult, all_finite, clip_into_new
+from qp_gaze.errors import ConfigError
 from qp_gaze.model import HeadModel
 from qp_gaze.tasks import JOINT, POINT, ROWS, TaskSet, TickState
 
@@ -38,12 +39,13 @@ def check_tasks(tasks: TaskSet) -> None:
     the refusal is not mistaken for placo failing on the URDF).
 
     Raises:
-        ValueError: a task gives general rows (RowsTask).
+        ConfigError: a task gives general rows (RowsTask); key ``controller.mode``.
     """
     rows_tasks = [t.name for t in tasks if t.shape == ROWS]
     if rows_tasks:
-        raise ValueError(f"placo mode maps frame-point, joint-selection and bounds tasks; "
-                         f"tasks {rows_tasks} give general rows (use qp or pinv)")
+        raise ConfigError("", "controller.mode", "placo mode maps frame-point, "
+                          f"joint-selection and bounds tasks; tasks {rows_tasks} give general "
+                          "rows (use qp or pinv)")
 
 
 class PlacoController(Controller):

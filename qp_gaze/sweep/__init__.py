@@ -12,7 +12,7 @@ on a local process pool by default or on a Dask cluster given its address.
 Python::
 
     from qp_gaze.sweep import load_sweep, run_sweep
-    res = run_sweep(load_sweep("tasks/sweeps/gains.yaml"), Path("out/gains"), workers=2)
+    res = run_sweep(load_sweep("tasks/sweeps/example.yaml"), Path("out/example"), workers=2)
 
 Other studies submit their own points: ``prepare(tasks, overrides)`` → a :class:`Point`,
 ``Job(point.key, run_point, (point,), cores=point.cores)`` → ``Engine(...).run(jobs)``
