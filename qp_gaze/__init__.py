@@ -1,5 +1,7 @@
 """qp_gaze — gaze control of redundant robot heads: the virtual mechanism as a QP."""
 
+# first: stamps numba's caches before any kernel is decorated (stale cross-file caches)
+from qp_gaze import jit_cache  # noqa: F401
 from qp_gaze.camera import PinholeCamera
 from qp_gaze.config import Config, load_config
 from qp_gaze.controllers import (

@@ -29,6 +29,12 @@ from qp_gaze.system import build
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURE = Path(__file__).resolve().parent / "data" / "fast_paths_reference.npz"
 TOL = 1e-9
+# Strict OSQP replays the fixture's problems exactly, but its ADMM iterations amplify the last
+# bits in which one CPU's vector paths (numpy, OSQP's own) round differently from another's:
+# recorded on an Intel Xeon (where it replays within 1e-9), it replays to 2.2e-6 rad/s on an
+# AMD EPYC with AVX-512: a first-order answer is defined to its stopping tolerances, not to the
+# last bit. The exact solvers hold 1e-9.
+TOL_VARIANT = {"qp_strict_osqp": 1e-5}
 
 # The benchmark's scenario: nodding as a secondary task while the target moves on the vertical
 # sinusoid of the joint-limit experiment into the tightened head-pitch limit.
@@ -151,8 +157,8 @@ def test_fast_tick_gives_the_reference_qdot(reference, case, variant):
     ref = reference[f"{case}/{recorded}/qdot"]
     assert qdot.shape == ref.shape
     err = np.max(np.abs(qdot - ref), axis=1)
-    assert np.max(err) <= TOL, (f"{case}/{variant}: tick {int(np.argmax(err))} differs by "
-                                f"{np.max(err):.3g}")
+    assert np.max(err) <= TOL_VARIANT.get(variant, TOL), (
+        f"{case}/{variant}: tick {int(np.argmax(err))} differs by {np.max(err):.3g}")
     assert np.array_equal(np.array([s == "solved" for s in status]),
                           reference[f"{case}/{recorded}/solved"])
 

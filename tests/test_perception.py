@@ -260,6 +260,34 @@ def test_rays_that_do_not_meet_ahead_give_a_direction_not_a_confident_far_point(
     assert res.residual_m < 1e-12 and res.confident
 
 
+@pytest.mark.parametrize("distance_m", [0.5, 2.0, 4.0, 8.0])
+def test_a_vertical_disparity_does_not_pull_the_point_near(distance_m):
+    """Rays that miss each other vertically (a camera tilted in its mount, the narrow-angle
+    disparity of a real head: here 1°) still cross horizontally at the target's depth. The
+    closest points of the two 3-D lines do not: for rays converging by γ and skewed by ε, they
+    lie at B·γ/(γ² + ε²) — 1.1 m for a target 4 m away (γ = 1.3°) — and a head that aimed there
+    crossed its eyes onto ever nearer points (339 px off, a head of the model-error study).
+    The point is where the rays cross in the plane of the baseline and the viewing direction;
+    its depth is 1/ŵ, the residual the vertical gap there."""
+    f, base = 381.0, 0.09
+    cam = PinholeCamera(640, 480, f, f, 320.0, 240.0)
+    R = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # looking along +x
+    tilt = np.deg2rad(1.0)  # the right camera tilted down by 1° in its mount
+    c, s_ = np.cos(tilt), np.sin(tilt)
+    R_tilted = R @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s_], [0.0, s_, c]])
+    left, right = (R, np.array([0.0, base / 2, 0.0])), (R, np.array([0.0, -base / 2, 0.0]))
+    target = np.array([distance_m, 0.0, 0.0])
+    uv1 = project(cam, *left, target)
+    uv2 = project(cam, R_tilted, right[1], target)  # what the tilted camera sees …
+    res = triangulate((cam, cam), (left, right), uv1, uv2)  # … through the nominal model
+    assert res is not None and res.confident
+    assert res.point[0] == pytest.approx(distance_m, rel=1e-3), res.point
+    assert res.depth_m == pytest.approx(1.0 / res.inverse_depth_per_m, rel=0.01)  # γ ≈ tan γ
+    gap = distance_m * np.tan(tilt)  # the rays' vertical distance at the target
+    assert res.residual_m == pytest.approx(gap, rel=0.01)
+    assert abs(res.point[1]) < 1e-9  # symmetric across: the target's azimuth
+
+
 @pytest.mark.parametrize("distance_m", [0.5, 4.0, 12.0])
 def test_depth_sigma_is_the_stereo_law_and_matches_the_scatter(distance_m):
     """Straight ahead of a parallel pair (f = 381 px, B = 90 mm): σ_Z = √2·Z²·σ_px/(f·B) —

@@ -6,11 +6,19 @@ viewing ray is x_i(s) = p_i + s·d_i with the unit direction
 
     d_i = R_i · n(((u_i − cx)/fx, (v_i − cy)/fy, 1)),      n(a) = a / ‖a‖.
 
-**The point.** With w = p_1 − p_2, b = d_1·d_2, d = d_1·w, e = d_2·w, the closest points of the two
-lines are at s_1 = (b·e − d)/(1 − b²), s_2 = (e − b·d)/(1 − b²); the estimate is their midpoint
-½(x_1(s_1) + x_2(s_2)) and the residual the ray-to-ray distance ‖x_1(s_1) − x_2(s_2)‖ [m] (0 for
-exact projections of one point). Chosen over the linear DLT because its residual is a distance in
-metres and it needs no projection matrices; the two agree for exact data.
+**The point.** With w = p_1 − p_2, the rays are taken where they cross in the *epipolar plane*
+through both centres and the cyclopean direction ū (below; normal n = ê × ū): without their
+components along n, d'_i = d_i − (d_i·n)·n, the two lines are coplanar and meet at
+s_1 = (b·e − c·d)/(a·c − b²), s_2 = (a·e − b·d)/(a·c − b²) (a = d'_1·d'_1, b = d'_1·d'_2,
+c = d'_2·d'_2, d = d'_1·w, e = d'_2·w). The estimate is the midpoint ½(x_1(s_1) + x_2(s_2)) of
+the *rays* there and the residual their distance ‖x_1(s_1) − x_2(s_2)‖ [m] — the vertical gap
+at the crossing, 0 for exact projections of one point (whose rays lie in that plane: then
+these are the closest points of the two lines). Not the closest points of skew lines: for rays
+converging by γ and skewed by ε out of the plane (a camera tilted by ε in its mount) those lie
+at B·γ/(γ² + ε²) instead of B/γ — 1.1 m for a target 4 m away with ε = 1° —, and a head aiming
+at them crossed its eyes onto ever nearer points. Chosen over the linear DLT because its
+residual is a distance in metres and it needs no projection matrices; the two agree for exact
+data.
 
 **How well its depth is known.** Stereo measures depth through the vergence of the two rays. With
 the cyclopean ray from the rig's centre m = ½(p_1 + p_2) along ū = n(d_1 + d_2), the baseline
@@ -192,8 +200,21 @@ def triangulate_rays(poses: np.ndarray, r1: int, r2: int, k1: np.ndarray, k2: np
     sigma_ang = math.sqrt(t1 * t1 + t2 * t2)
     kind = FAR
     if den > 1e-15 and w_inv > 1.0 / FAR_M:
-        s1 = (bb * ee - dd) / den
-        s2 = (ee - bb * dd) / den
+        # where the rays cross in the epipolar plane (spanned by ê and ū; normal n = ê × ū):
+        # the directions without their n components, d'_i = d_i − (d_i·n)·n, meet there
+        n0, n1, n2 = e1 * a2 - e2 * a1, e2 * a0 - e0 * a2, e0 * a1 - e1 * a0
+        h1 = d[0] * n0 + d[1] * n1 + d[2] * n2
+        h2 = d[3] * n0 + d[4] * n1 + d[5] * n2
+        p0, p1, p2 = d[0] - h1 * n0, d[1] - h1 * n1, d[2] - h1 * n2
+        q0, q1, q2 = d[3] - h2 * n0, d[4] - h2 * n1, d[5] - h2 * n2
+        aa = p0 * p0 + p1 * p1 + p2 * p2
+        cc = q0 * q0 + q1 * q1 + q2 * q2
+        bq = p0 * q0 + p1 * q1 + p2 * q2
+        dq = p0 * w0 + p1 * w1 + p2 * w2
+        eq = q0 * w0 + q1 * w1 + q2 * w2
+        den_q = aa * cc - bq * bq
+        s1 = (bq * eq - cc * dq) / den_q
+        s2 = (aa * eq - bq * dq) / den_q
         if s1 > MIN_RANGE_M and s2 > MIN_RANGE_M:
             kind = MEET
             x1 = (c1x + s1 * d[0], c1y + s1 * d[1], c1z + s1 * d[2])
