@@ -161,7 +161,7 @@ def test_walking_preset_with_vor_stays_within_three_pixels_seen_by_the_wide_came
     assert set(on["perception_ticks"]) == {"seen"}
     off = _run(TASKS / "walking.yaml", ["tasks.vor.enabled=false"])
     assert _narrow(on)["max_px"] <= 3.0
-    assert _narrow(on)["slip_rms_px_s"] <= 12.0  # 8.1 px/s over 4 s (README)
+    assert _narrow(on)["slip_rms_px_s"] <= 12.0  # 8.05 px/s over 4 s (README)
     assert _narrow(off)["max_px"] > 10 * _narrow(on)["max_px"]
 
 
