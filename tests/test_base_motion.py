@@ -208,6 +208,24 @@ def _stabilise(extra=()):
                                  "stabilise: true}]", *extra])
 
 
+def test_the_stabiliser_carries_a_world_point_and_never_a_nan():
+    from qp_gaze.perception.stabiliser import Stabiliser
+
+    st = Stabiliser(hold_on_loss=True)
+    r = np.array([1.5, 0.0, 0.3])
+    tw = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.5])  # yaw at 0.5 rad/s
+    assert st.reference("seen", r, np.zeros(3), tw, 0.01)[2] == "seen"
+    for _ in range(100):  # 1 s: the point turns by −0.5 rad about z in the base frame
+        p, v, status = st.reference("lost", r, np.zeros(3), tw, 0.01)
+    assert status == "stabilised" and np.array_equal(v, np.zeros(3))
+    assert np.allclose(p, [1.5 * math.cos(0.5), -1.5 * math.sin(0.5), 0.3], atol=1e-12)
+    held, _, _ = st.reference("stabilise", r, np.zeros(3), np.full(6, np.nan), 0.01)
+    assert np.array_equal(held, p)  # a NaN reading leaves it where it was
+    fixed = Stabiliser(hold_on_loss=False)  # a fixed base: lost is lost (back to rest)
+    fixed.reference("seen", r, np.zeros(3), tw, 0.01)
+    assert fixed.reference("lost", r, np.zeros(3), tw, 0.01)[2] == "lost"
+
+
 def test_stabilise_holds_the_fixated_point_from_the_imu_alone():
     """After ``stabilise`` the loop ignores perception (the target may move away: the gaze stays
     on the world point fixated then), integrating the IMU's twist; a gyro bias b turns the held

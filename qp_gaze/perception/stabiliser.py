@@ -81,7 +81,9 @@ class Stabiliser:
             return r, rdot, status
         mid = 0.5 * (np.asarray(prev, float) + np.asarray(twist, float))
         half_v = 0.5 * dt * mid[:3]  # the translation split about the rotation (symmetric)
-        self.point = rotate(self.point - half_v, -mid[3:] * dt) - half_v
+        new = rotate(self.point - half_v, -mid[3:] * dt) - half_v
+        if np.isfinite(new).all():  # a non-finite reading: hold the point where it was
+            self.point = new
         self.active = True
         return self.point.copy(), np.zeros(3), "stabilised"
 
