@@ -75,7 +75,7 @@ class Triangulation:
 
     Attributes:
         point: the estimate [m], world.
-        residual_m: ray-to-ray distance at the closest points [m].
+        residual_m: the rays' distance where they cross in the epipolar plane [m].
         covariance: σ_Z²·uuᵀ + σ_⊥²·(I − uuᵀ) [m²], 3 × 3.
         inverse_depth_per_m: ŵ, signed (≤ 1/FAR_M: the rays do not meet ahead).
         inverse_depth_sigma_per_m: σ_ŵ.
