@@ -30,6 +30,7 @@ from qp_gaze.calibration.apply import Calibration, virtual_axes
 from qp_gaze.camera import PinholeCamera, project
 from qp_gaze.config import LimitsConfig, RobotConfig
 from qp_gaze.errors import ModelError, one_line
+from qp_gaze.kernels.chain import Chain
 from qp_gaze.urdf import kinematics_only, locked_values, movable_joints
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -263,6 +264,15 @@ class HeadModel:
                 if cam is not None and cam not in frame_names:
                     raise ModelError(src, "eyes", f"camera frame {cam!r} not in the URDF")
         self._tip_fid = [m.getFrameId(e.tip_frame) for e in self.eyes]
+        self._narrow_fid = [m.getFrameId(e.narrow) for e in self.eyes]
+        # the narrow cameras' centres and the tips — the gaze state's per-tick read — compiled
+        # (chain rows: the centres, then the tips): at a deferred q no pinocchio update is
+        # needed for them. None for a joint the compiled chain does not handle (continuous).
+        try:
+            self._eye_chain: Chain | None = Chain.from_pinocchio(
+                m, {n: i for i, n in enumerate(self.names)}, self._narrow_fid + self._tip_fid)
+        except ValueError:
+            self._eye_chain = None
         self._cam_fid = {c: m.getFrameId(c) for c in self.cameras if c in frame_names}
         # Per-tick buffers of the fast accessors (filled in place, see tips_and_jacobian).
         self._oMf = self.pin_data.oMf
@@ -374,11 +384,15 @@ class HeadModel:
 
     def eye_points(self) -> tuple[np.ndarray, np.ndarray]:
         """(narrow camera centres, virtual tips) [m], world, shape (n_eyes, 3) each: where each
-        eye is and where it looks (the gaze state's per-tick read; no Jacobians)."""
+        eye is and where it looks (the gaze state's per-tick read; no Jacobians). After
+        :meth:`defer_update` (the compiled control tick), from the compiled chain at that q
+        (pinocchio's numbers to 1e-12; its update stays deferred); else pinocchio's frames."""
+        if self._deferred is not None and self._eye_chain is not None:
+            points = self._eye_chain.tip_points(self._deferred)
+            n = len(self.eyes)
+            return points[:n], points[n:]
         self._sync()
         oMf = self._oMf
-        if not hasattr(self, "_narrow_fid"):
-            self._narrow_fid = [self.frame_id(e.narrow) for e in self.eyes]
         centres = np.array([oMf[f].translation for f in self._narrow_fid])
         tips = np.array([oMf[f].translation for f in self._tip_fid])
         return centres, tips

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from qp_gaze.config import EventsConfig
 from qp_gaze.model import HeadModel
@@ -39,14 +40,14 @@ class EventDetector:
         self._calm_since: float | None = None
         self._lost_since: float | None = None
         self._in_fallback = False
-        self._at_limit = np.zeros(model.n_joints, dtype=bool)
+        self._at_limit = [False] * model.n_joints  # per head joint: within the margin
 
     def update(self, t: float, q: np.ndarray, qdot: np.ndarray, error_deg: float,
                est_status: str, ctrl_status: str) -> list[dict]:
         """The events of the tick at t (q the state, qdot the command sent)."""
         c, m, n = self.cfg, self.model, self.model.n_joints
         out: list[dict] = []
-        speed = float(np.max(np.abs(qdot[:n]))) if n else 0.0
+        speed, nearest = _speed_and_margin(q, qdot, n, m.lower, m.upper)
         err = error_deg if math.isfinite(error_deg) else 180.0
         if not self.moving:
             if err > c.onset_deg or speed > c.onset_speed_rad_s:
@@ -75,9 +76,9 @@ class EventDetector:
             out.append({"t": t, "event": "fallback", "status": ctrl_status})
         self._in_fallback = fb
         margin = c.limit_margin_rad
-        lo, hi = q[:n] - m.lower[:n], m.upper[:n] - q[:n]
-        if not self._at_limit.any() and float(np.min(np.minimum(lo, hi))) > margin:
+        if nearest > margin and not any(self._at_limit):
             return out  # the usual case: no joint near a limit, none to re-arm
+        lo, hi = q[:n] - m.lower[:n], m.upper[:n] - q[:n]
         for i in range(n):
             near = min(lo[i], hi[i])
             if not self._at_limit[i] and near <= margin:
@@ -93,3 +94,20 @@ class EventDetector:
         self._calm_since = None
         if self.moving:
             self._onset_t = t
+
+
+@njit(cache=True)
+def _speed_and_margin(q: np.ndarray, qdot: np.ndarray, n: int, lower: np.ndarray,
+                      upper: np.ndarray) -> tuple[float, float]:
+    """(max_j |q̇_j| [rad/s], min_j min(q_j − lower_j, upper_j − q_j) [rad]) over the head
+    joints j < n — (0, inf) without any; NaN where an entry is NaN (as numpy's max and min)."""
+    speed, nearest = 0.0, math.inf
+    for j in range(n):
+        a = abs(qdot[j])
+        if a > speed or a != a:  # a NaN, once in, stays (no comparison with it is true)
+            speed = a
+        lo, hi = q[j] - lower[j], upper[j] - q[j]
+        d = math.nan if lo != lo or hi != hi else min(lo, hi)
+        if d < nearest or d != d:
+            nearest = d
+    return speed, nearest

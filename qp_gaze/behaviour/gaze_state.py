@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from qp_gaze.model import HeadModel
 
@@ -31,8 +32,7 @@ class GazeState:
         if q is not None:
             model.update(q)
         centres, tips = model.eye_points()
-        d = tips - centres
-        return cls(centres, d / np.sqrt((d * d).sum(axis=1))[:, None], tips)
+        return cls(centres, _unit_axes(centres, tips), tips)
 
     @property
     def cyclops(self) -> np.ndarray:
@@ -44,10 +44,7 @@ class GazeState:
 
     def errors_deg(self, r: np.ndarray) -> list[float]:
         """Per eye, the angle [deg] between its optical axis and its line to r."""
-        out = []
-        for c, a in zip(self.centres.tolist(), self.axes.tolist(), strict=True):
-            out.append(angle_deg(a, [r[0] - c[0], r[1] - c[1], r[2] - c[2]]))
-        return out
+        return _errors_deg(self.centres, self.axes, np.asarray(r, float)).tolist()
 
     def error_deg(self, r: np.ndarray) -> float:
         """The largest of :meth:`errors_deg`."""
@@ -61,3 +58,28 @@ def angle_deg(a, b) -> float:
     cz = a[0] * b[1] - a[1] * b[0]
     dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
     return math.degrees(math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), dot))
+
+
+_angle_deg = njit(cache=True)(angle_deg)  # the same code compiled, for the per-tick kernels
+
+
+@njit(cache=True)
+def _unit_axes(centres: np.ndarray, tips: np.ndarray) -> np.ndarray:
+    """Row e: (tips[e] − centres[e]) / ‖tips[e] − centres[e]‖, a new (n, 3) array."""
+    out = np.empty_like(centres)
+    for e in range(centres.shape[0]):
+        d0, d1, d2 = (tips[e, 0] - centres[e, 0], tips[e, 1] - centres[e, 1],
+                      tips[e, 2] - centres[e, 2])
+        n = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        out[e, 0], out[e, 1], out[e, 2] = d0 / n, d1 / n, d2 / n
+    return out
+
+
+@njit(cache=True)
+def _errors_deg(centres: np.ndarray, axes: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Per eye e, :func:`angle_deg` between axes[e] and r − centres[e] [deg]."""
+    out = np.empty(centres.shape[0])
+    for e in range(centres.shape[0]):
+        b = (r[0] - centres[e, 0], r[1] - centres[e, 1], r[2] - centres[e, 2])
+        out[e] = _angle_deg(axes[e], b)
+    return out

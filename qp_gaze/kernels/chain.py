@@ -75,6 +75,10 @@ class Chain:
         """x ← stacked tip positions [m], J ← their Jacobian (3·n_tips × nq), at q."""
         tips_jacobian(q, self.rows_f, self.rows_i, self.pose, x, J)
 
+    def tip_points(self, q: np.ndarray) -> np.ndarray:
+        """The tips' world positions [m] at q, (n_tips, 3), a new array (no Jacobians)."""
+        return tip_points(q, self.rows_f, self.rows_i, self.pose, self.n_tips)
+
 
 @njit(cache=True)
 def _compose(A: np.ndarray, a: int, B: np.ndarray, b: int, out: np.ndarray, o: int) -> None:
@@ -125,6 +129,20 @@ def forward(q: np.ndarray, rows_f: np.ndarray, rows_i: np.ndarray, pose: np.ndar
         else:
             _motion(kind, rows_f, k, q[col], pose, motion)
             _compose(pose, local, pose, motion, pose, k)
+
+
+@njit(cache=True)
+def tip_points(q: np.ndarray, rows_f: np.ndarray, rows_i: np.ndarray, pose: np.ndarray,
+               n_tips: int) -> np.ndarray:
+    """:func:`forward` at q, then the positions [m] of the last ``n_tips`` rows (the tips), as a
+    new (n_tips, 3) array."""
+    forward(q, rows_f, rows_i, pose)
+    out = np.empty((n_tips, 3))
+    k0 = rows_f.shape[0] - n_tips
+    for e in range(n_tips):
+        for i in range(3):
+            out[e, i] = pose[k0 + e, 9 + i]
+    return out
 
 
 @njit(cache=True)

@@ -26,7 +26,13 @@ Per vision frame (:meth:`Perception.observe`, at ``perception.rate_hz``):
      the previous step's 2 m;
    - on a direction after a direction: two direction-only measurements from a head that moved
      in between would be triangulated by the head's motion (through the model's errors) — the
-     filter then holds the latest direction, ṙ = 0, until the rays meet again.
+     filter then holds the latest direction, ṙ = 0, until the rays meet again;
+   - when the measured point is more than ``jump_deg`` from the filter's prediction, seen from
+     the middle of the cameras: the target jumped (a saccade then sees the whole jump at once,
+     not a smoothed one with an invented velocity).
+
+   The frame's triangulation, filter step and these tests are one compiled call
+   (:func:`stereo_frame`).
 
 ``truth`` skips all of it: r, ṙ are the scenario's (status ``"truth"``).
 
@@ -142,8 +148,8 @@ def project_frame(q: np.ndarray, rows_f: np.ndarray, rows_i: np.ndarray, pose: n
 @njit(cache=True)
 def stereo_frame(pose: np.ndarray, cam_idx: np.ndarray, k: np.ndarray, uv: np.ndarray,
                  sigma_px: float, out: np.ndarray, x: np.ndarray, P: np.ndarray, tau: float,
-                 q: float, floor2: float, initialised: bool, direction_only: bool
-                 ) -> tuple[int, bool]:
+                 q: float, floor2: float, initialised: bool, direction_only: bool,
+                 jump_rad: float) -> tuple[int, bool]:
     """A frame's triangulation (:func:`~qp_gaze.perception.triangulate.triangulate_rays` of
     uv through the model's poses pose[cam_idx]) and, if the filter is ``initialised``, its
     :func:`fuse_frame`. Returns (kind, whether it was fused)."""
@@ -151,19 +157,45 @@ def stereo_frame(pose: np.ndarray, cam_idx: np.ndarray, k: np.ndarray, uv: np.nd
                             uv[0, 1], uv[1, 0], uv[1, 1], sigma_px, out)
     if kind == NONE or not initialised:
         return kind, False
-    return kind, fuse_frame(x, P, tau, q, floor2, out, kind == FAR and direction_only)
+    return kind, fuse_frame(x, P, tau, q, floor2, out, kind == FAR and direction_only, pose,
+                            cam_idx, jump_rad)
+
+
+@njit(cache=True)
+def jump_angle(pose: np.ndarray, cam_idx: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """The angle [rad] between the points a and b [m] seen from the middle c of the cameras at
+    the poses pose[cam_idx[0]], pose[cam_idx[1]]: acos((a − c)·(b − c) / (‖a − c‖‖b − c‖))
+    (the denominator 1 where it is 0)."""
+    i0, i1 = cam_idx[0], cam_idx[1]
+    dot = na = nb = 0.0
+    for i in range(3):
+        c = 0.5 * (pose[i0, 9 + i] + pose[i1, 9 + i])
+        ai, bi = a[i] - c, b[i] - c
+        dot += ai * bi
+        na += ai * ai
+        nb += bi * bi
+    den = math.sqrt(na) * math.sqrt(nb)
+    cos = dot / (den if den != 0.0 else 1.0)
+    return math.acos(max(-1.0, min(1.0, cos)))
 
 
 @njit(cache=True)
 def fuse_frame(x: np.ndarray, P: np.ndarray, tau: float, q: float, floor2: float,
-               out: np.ndarray, direction_again: bool) -> bool:
+               out: np.ndarray, direction_again: bool, pose: np.ndarray, cam_idx: np.ndarray,
+               jump_rad: float) -> bool:
     """One frame's filter step in one compiled call: predict x, P by τ [s] (q = σ_a²), then
     fuse the triangulation ``out`` (:func:`~qp_gaze.perception.triangulate.triangulate_rays`)
     with R = floor2·I + its covariance — unless its inverse depth excludes the prediction's
-    (:func:`~qp_gaze.perception.triangulate.depth_consistent`) or it is a direction after a
-    direction (``direction_again``): then False, and the caller starts the filter afresh."""
+    (:func:`~qp_gaze.perception.triangulate.depth_consistent`), it is a direction after a
+    direction (``direction_again``), or the target jumped: the measured point is more than
+    ``jump_rad`` from the prediction, seen from the middle of the cameras (:func:`jump_angle`,
+    this frame's model poses) — a jump, not a fast target, is not smoothed over many frames
+    (which would invent a velocity a saccade would chase). Then False, and the caller starts
+    the filter afresh."""
     kalman_predict(x, P, tau, q)
     if direction_again or not depth_consistent(x, P, out):
+        return False
+    if jump_angle(pose, cam_idx, out[0:3], x[0:3]) > jump_rad:
         return False
     R = np.empty((3, 3))
     for i in range(3):
@@ -253,7 +285,6 @@ class Perception:
         self.hold_s = float(hold_s)
         self.predict_s = float(predict_s)
         self.jump_rad = math.radians(jump_deg)
-        self._prior: np.ndarray | None = None  # the filter's prediction before this frame
         self.seed = int(seed)
         wides = tuple(e.wide for e in model.eyes if e.wide is not None)
         if mode != "truth" and (len(model.eyes) != 2 or len(wides) != 2):
@@ -398,23 +429,20 @@ class Perception:
         initialised = f.initialised and self._status_at(t) != "lost"
         if initialised and t < f.t - 1e-12 and np.isfinite(uv).all():
             raise ValueError(f"frame at t = {t} s, before the filter's time {f.t} s")
-        self._prior = f.estimate(t)[0].copy() if initialised else None
         x, P = f.state_arrays()
         kind, fused = stereo_frame(
             chain.pose, self._cam_idx, self._k, uv, f.pixel_sigma_px, out, x, P,
             max(t - f.t, 0.0) if initialised else 0.0, f.accel_sigma_m_s2**2,
-            f.meas_sigma_m**2, initialised, self._direction_only)
+            f.meas_sigma_m**2, initialised, self._direction_only, self.jump_rad)
         if kind != NONE:  # NONE where a camera did not see the target (NaN pixels)
             r_meas = out[0:3].copy()
             residual, depth_sigma = float(out[12]), float(out[16])
             confident = is_confident(kind, float(out[13]), float(out[14]))
-            if fused and self._jumped(t, r_meas):  # a target jump, not a fast target:
-                fused = False  # start afresh instead of smoothing it (below)
             if fused:
                 f.t = max(t, f.t)
                 self._direction_only = self._direction_only and kind == FAR
-            else:  # first sighting, elsewhere in depth than the filter believes, or a
-                # direction after a direction: start afresh on this measurement
+            else:  # first sighting, elsewhere in depth than the filter believes, a direction
+                # after a direction, or a jump (fuse_frame): start afresh on this measurement
                 f.reset()
                 self._direction_only = kind == FAR
                 f.update(t, r_meas, out[3:12].reshape(3, 3))
@@ -430,20 +458,6 @@ class Perception:
                           r_meas if kind != NONE else _NAN3.copy(), counts)
         self.last_observation = obs
         return obs
-
-    def _jumped(self, t: float, r_meas: np.ndarray) -> bool:
-        """Whether r_meas is more than ``jump_deg`` from the filter's prediction before this
-        frame (``_prior``), seen from the middle of the cameras (this frame's poses in the
-        chain's rows): the target jumped — start afresh rather than smooth the jump over many
-        frames (and invent a velocity a saccade would chase)."""
-        if self._prior is None:
-            return False
-        pose = self._chain.pose
-        c = 0.5 * (pose[self._cam_idx[0], 9:12] + pose[self._cam_idx[1], 9:12])
-        a = np.asarray(r_meas) - c
-        b = self._prior - c
-        cos = float(a @ b) / (float(np.linalg.norm(a) * np.linalg.norm(b)) or 1.0)
-        return math.acos(max(-1.0, min(1.0, cos))) > self.jump_rad
 
     def _full_q(self, q: np.ndarray) -> np.ndarray:
         q = np.asarray(q, float)
