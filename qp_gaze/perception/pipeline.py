@@ -82,6 +82,7 @@ Mode = Literal["truth", "projected", "rendered"]
 Status = Literal["seen", "held", "predicted", "lost", "truth"]
 _NAN2 = np.full((2, 2), np.nan)
 _NAN3 = np.full(3, np.nan)
+_NO_NOISE = np.zeros(0)
 
 
 def project_inside(camera: PinholeCamera, R: np.ndarray, p: np.ndarray,
@@ -117,6 +118,26 @@ def project_rows(poses: np.ndarray, k: np.ndarray, x: np.ndarray, uv: np.ndarray
             uv[i, 0], uv[i, 1] = u, v
             seen |= 1 << i
     return seen
+
+
+@njit(cache=True)
+def add_noise(uv: np.ndarray, seen: int, noise: np.ndarray, k: np.ndarray) -> None:
+    """uv[i] ← NaN for the cameras i not in the bit mask ``seen``; for those in it, in camera
+    order, + the next two entries of ``noise`` [px] (none left: no noise), NaN where that falls
+    outside the image (k[i] = (fx, fy, cx, cy, width, height))."""
+    j = 0
+    for i in range(uv.shape[0]):
+        if not seen >> i & 1:
+            uv[i, 0] = uv[i, 1] = np.nan
+            continue
+        if j + 2 > noise.shape[0]:
+            continue
+        u, v = uv[i, 0] + noise[j], uv[i, 1] + noise[j + 1]
+        j += 2
+        if 0.0 <= u < k[i, 4] and 0.0 <= v < k[i, 5]:
+            uv[i, 0], uv[i, 1] = u, v
+        else:
+            uv[i, 0] = uv[i, 1] = np.nan
 
 
 @njit(cache=True)
@@ -500,18 +521,14 @@ class Perception:
             return uv
         seen &= sees  # occluded cameras: the line of sight is blocked
         visible = getattr(sim, "target_visible", None) if sees < 0 else None
-        for i, name in enumerate(self.cameras):
-            if not seen >> i & 1:
-                uv[i] = np.nan
-                continue
-            if visible is not None and not visible(name):
-                uv[i] = np.nan  # occluded: the line of sight is blocked
-                continue
-            if self.pixel_noise_px > 0:
-                noise = self.rng.normal(0.0, self.pixel_noise_px, 2)
-                u, v = uv[i, 0] + float(noise[0]), uv[i, 1] + float(noise[1])
-                ki = k[i]
-                uv[i] = (u, v) if 0.0 <= u < ki[4] and 0.0 <= v < ki[5] else (np.nan, np.nan)
+        if visible is not None:  # a sim without camera_view: its line-of-sight check
+            for i, name in enumerate(self.cameras):
+                if seen >> i & 1 and not visible(name):
+                    seen &= ~(1 << i)
+        # the noise of the cameras that see it, in camera order (one draw: the same numbers)
+        n_seen = bin(seen).count("1") if self.pixel_noise_px > 0 else 0
+        noise = self.rng.normal(0.0, self.pixel_noise_px, 2 * n_seen) if n_seen else _NO_NOISE
+        add_noise(uv, seen, noise, k)
         return uv
 
     def _pixels_rendered(self, sim: Any) -> tuple[np.ndarray, tuple[int, ...]]:
