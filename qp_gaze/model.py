@@ -388,8 +388,9 @@ class HeadModel:
         :meth:`defer_update` (the compiled control tick), from the compiled chain at that q
         (pinocchio's numbers to 1e-12; its update stays deferred); else pinocchio's frames."""
         if self._deferred is not None and self._eye_chain is not None:
-            points = self._eye_chain.tip_points(self._deferred)
             n = len(self.eyes)
+            points = np.empty((2 * n, 3))
+            self._eye_chain.tip_points(self._deferred, points)
             return points[:n], points[n:]
         self._sync()
         oMf = self._oMf

@@ -32,7 +32,9 @@ class GazeState:
         if q is not None:
             model.update(q)
         centres, tips = model.eye_points()
-        return cls(centres, _unit_axes(centres, tips), tips)
+        axes = np.empty_like(centres)
+        _unit_axes(centres, tips, axes)
+        return cls(centres, axes, tips)
 
     @property
     def cyclops(self) -> np.ndarray:
@@ -48,7 +50,7 @@ class GazeState:
 
     def error_deg(self, r: np.ndarray) -> float:
         """The largest of :meth:`errors_deg`."""
-        return max(self.errors_deg(r))
+        return _max_error_deg(self.centres, self.axes, np.asarray(r, float))
 
 
 def angle_deg(a, b) -> float:
@@ -64,15 +66,13 @@ _angle_deg = njit(cache=True)(angle_deg)  # the same code compiled, for the per-
 
 
 @njit(cache=True)
-def _unit_axes(centres: np.ndarray, tips: np.ndarray) -> np.ndarray:
-    """Row e: (tips[e] − centres[e]) / ‖tips[e] − centres[e]‖, a new (n, 3) array."""
-    out = np.empty_like(centres)
+def _unit_axes(centres: np.ndarray, tips: np.ndarray, out: np.ndarray) -> None:
+    """out[e] ← (tips[e] − centres[e]) / ‖tips[e] − centres[e]‖ (n × 3)."""
     for e in range(centres.shape[0]):
         d0, d1, d2 = (tips[e, 0] - centres[e, 0], tips[e, 1] - centres[e, 1],
                       tips[e, 2] - centres[e, 2])
         n = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         out[e, 0], out[e, 1], out[e, 2] = d0 / n, d1 / n, d2 / n
-    return out
 
 
 @njit(cache=True)
@@ -83,3 +83,14 @@ def _errors_deg(centres: np.ndarray, axes: np.ndarray, r: np.ndarray) -> np.ndar
         b = (r[0] - centres[e, 0], r[1] - centres[e, 1], r[2] - centres[e, 2])
         out[e] = _angle_deg(axes[e], b)
     return out
+
+
+@njit(cache=True)
+def _max_error_deg(centres: np.ndarray, axes: np.ndarray, r: np.ndarray) -> float:
+    """The largest of :func:`_errors_deg` (as Python's max of them: a NaN only if first)."""
+    errors = _errors_deg(centres, axes, r)
+    m = errors[0]
+    for e in range(1, errors.shape[0]):
+        if errors[e] > m:
+            m = errors[e]
+    return m

@@ -75,9 +75,9 @@ class Chain:
         """x ← stacked tip positions [m], J ← their Jacobian (3·n_tips × nq), at q."""
         tips_jacobian(q, self.rows_f, self.rows_i, self.pose, x, J)
 
-    def tip_points(self, q: np.ndarray) -> np.ndarray:
-        """The tips' world positions [m] at q, (n_tips, 3), a new array (no Jacobians)."""
-        return tip_points(q, self.rows_f, self.rows_i, self.pose, self.n_tips)
+    def tip_points(self, q: np.ndarray, out: np.ndarray) -> None:
+        """out ← the tips' world positions [m] at q, (n_tips, 3) (no Jacobians)."""
+        tip_points(q, self.rows_f, self.rows_i, self.pose, out)
 
 
 @njit(cache=True)
@@ -133,16 +133,15 @@ def forward(q: np.ndarray, rows_f: np.ndarray, rows_i: np.ndarray, pose: np.ndar
 
 @njit(cache=True)
 def tip_points(q: np.ndarray, rows_f: np.ndarray, rows_i: np.ndarray, pose: np.ndarray,
-               n_tips: int) -> np.ndarray:
-    """:func:`forward` at q, then the positions [m] of the last ``n_tips`` rows (the tips), as a
-    new (n_tips, 3) array."""
+               out: np.ndarray) -> None:
+    """:func:`forward` at q, then out[e] ← the position [m] of tip e (the last out.shape[0]
+    rows). Into an array the caller made: a numba-made array costs more to hand back to
+    Python than the kinematics."""
     forward(q, rows_f, rows_i, pose)
-    out = np.empty((n_tips, 3))
-    k0 = rows_f.shape[0] - n_tips
-    for e in range(n_tips):
+    k0 = rows_f.shape[0] - out.shape[0]
+    for e in range(out.shape[0]):
         for i in range(3):
             out[e, i] = pose[k0 + e, 9 + i]
-    return out
 
 
 @njit(cache=True)
