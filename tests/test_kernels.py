@@ -23,6 +23,47 @@ def test_chain_kinematics_is_pinocchio(head_model):
         assert np.max(np.abs(J - m.tips_jacobian())) <= 1e-12
 
 
+def test_eye_points_at_a_deferred_q_are_pinocchios(head_model):
+    """The gaze state's per-tick read: at the compiled tick's deferred q, the compiled chain
+    (pinocchio left deferred); else pinocchio's frames — the same points."""
+    m = head_model
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        q = m.random_configuration(rng)
+        m.defer_update(q)
+        centres, tips = m.eye_points()
+        assert m._deferred is not None  # no pinocchio update was needed
+        m.update(q)
+        ref_centres, ref_tips = m.eye_points()
+        assert np.max(np.abs(centres - ref_centres)) <= 1e-12
+        assert np.max(np.abs(tips - ref_tips)) <= 1e-12
+
+
+def test_behaviour_kernels_are_the_python_rules():
+    """The gaze errors and the events' speed and limit margin, compiled, give the numbers of
+    the Python and numpy rules they replace (NaN where those give NaN)."""
+    from qp_gaze.behaviour.events import _speed_and_margin
+    from qp_gaze.behaviour.gaze_state import GazeState, angle_deg
+
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        c, tips, r = rng.normal(size=(2, 3)), rng.normal(size=(2, 3)), rng.normal(size=3)
+        d = tips - c
+        g = GazeState(c, d / np.linalg.norm(d, axis=1)[:, None], tips)
+        ref = [angle_deg(a, r - ci) for a, ci in zip(g.axes, c, strict=True)]
+        assert g.errors_deg(r) == pytest.approx(ref, abs=1e-12)
+        assert g.error_deg(r) == pytest.approx(max(ref), abs=1e-12)
+        n = int(rng.integers(0, 5))
+        q, qdot = rng.normal(size=n + 2), rng.normal(size=n + 2)
+        lo, hi = q - rng.uniform(0, 1, n + 2), q + rng.uniform(0, 1, n + 2)
+        if n and rng.random() < 0.3:
+            (q, qdot, hi)[int(rng.integers(0, 3))][int(rng.integers(0, n))] = np.nan
+        speed, nearest = _speed_and_margin(q, qdot, n, lo, hi)
+        ref_speed = float(np.max(np.abs(qdot[:n]))) if n else 0.0
+        ref_near = float(np.min(np.minimum(q[:n] - lo[:n], hi[:n] - q[:n]))) if n else np.inf
+        np.testing.assert_array_equal([speed, nearest], [ref_speed, ref_near])
+
+
 def test_chain_rejects_joints_it_cannot_compute():
     import pinocchio as pin
 
