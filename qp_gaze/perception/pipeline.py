@@ -141,13 +141,12 @@ def add_noise(uv: np.ndarray, seen: int, noise: np.ndarray, k: np.ndarray) -> No
 
 
 @njit(cache=True)
-def extrapolate(x: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
-    """(r + τ·ṙ, ṙ) as new arrays from the filter state x = [r, ṙ]: the per-tick read-out."""
-    r, v = np.empty(3), np.empty(3)
+def extrapolate(x: np.ndarray, tau: float, r: np.ndarray, v: np.ndarray) -> None:
+    """r ← r + τ·ṙ, v ← ṙ from the filter state x = [r, ṙ]: the per-tick read-out, into
+    arrays made in Python (cheaper than handing back arrays numba made)."""
     for i in range(3):
         v[i] = x[3 + i]
         r[i] = x[i] + tau * x[3 + i]
-    return r, v
 
 
 @njit(cache=True)
@@ -584,7 +583,8 @@ class Perception:
     def _rv(self, t: float) -> tuple[np.ndarray, np.ndarray, Status]:
         status = self._status_at(t)
         if status == "seen":
-            r, v = extrapolate(self.filter.state_arrays()[0], t - self.filter.t)
+            r, v = np.empty(3), np.empty(3)
+            extrapolate(self.filter.state_arrays()[0], t - self.filter.t, r, v)
             return r, v, status
         if status == "truth":
             assert self._truth is not None
