@@ -375,23 +375,26 @@ def vm_hwm_mb(pid):  # a live process's peak resident memory [MB] (Linux)
         if line.startswith("VmHWM:"):
             return int(line.split()[1]) / 1024.0
     return 0.0
-walls, worker = [], 0.0
+walls, cpus, worker = [], [], 0.0
 for _ in range(int(sys.argv[3])):  # repeats, each a fresh system from the same file
     loop = Loop(build(cfg), keep_log=False)
     ticks = round(float(sys.argv[2]) / loop.dt)
     loop.tick()  # warm-up, untimed: numba compiles the OSQP kernel on its first call (≈ 0.6 s)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     for _ in range(ticks):
         loop.tick()
     walls.append(time.perf_counter() - start)
+    cpus.append(time.process_time() - cpu)  # this process's CPU time: what other load hides
     w = loop.s.perception._worker  # the render worker process, if any
     if w is not None and w.alive:
         worker = max(worker, vm_hwm_mb(w.pid))
     loop.s.perception.close()
 peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 walls.sort()
+cpus.sort()
 print(json.dumps({"sim_s": ticks * loop.dt, "wall_s": walls[len(walls) // 2], "walls_s": walls,
-                  "peak_rss_mb": peak, "worker_peak_rss_mb": worker}))
+                  "cpu_s": cpus[len(cpus) // 2], "peak_rss_mb": peak,
+                  "worker_peak_rss_mb": worker}))
 """
 
 
@@ -489,17 +492,22 @@ def loop_throughput(sim_s: float = 10.0) -> dict[str, dict[str, float]]:
         res = subprocess.run(args, capture_output=True, text=True, check=True)
         r = json.loads(res.stdout.strip().splitlines()[-1])
         r["real_time_factor"] = r["sim_s"] / r["wall_s"]
+        r["cpu_real_time_factor"] = r["sim_s"] / r["cpu_s"]
         out[name] = r
     return out
 
 
 def loop_table(loops: dict[str, dict[str, float]]) -> str:
+    """The loops' table: the real-time factor on the wall clock, and on this process's CPU
+    time (sim time / process_time: what another process's load on a shared machine does not
+    slow down as much; a render worker's own CPU time is not in it)."""
     lines = ["| closed loop, 10 s of nodding in MuJoCo | real-time factor (median) "
-             "| peak memory [MB] | render worker peak [MB] |", "|---|---:|---:|---:|"]
-    lines += [f"| {k} | {v['real_time_factor']:.2f} | {v['peak_rss_mb']:.0f} | "
-              f"{v['worker_peak_rss_mb']:.0f} |" if v.get("worker_peak_rss_mb") else
-              f"| {k} | {v['real_time_factor']:.2f} | {v['peak_rss_mb']:.0f} | – |"
-              for k, v in loops.items()]
+             "| on CPU time | peak memory [MB] | render worker peak [MB] |",
+             "|---|---:|---:|---:|---:|"]
+    for k, v in loops.items():
+        worker = f"{v['worker_peak_rss_mb']:.0f}" if v.get("worker_peak_rss_mb") else "–"
+        lines.append(f"| {k} | {v['real_time_factor']:.2f} | {v['cpu_real_time_factor']:.2f} "
+                     f"| {v['peak_rss_mb']:.0f} | {worker} |")
     return "\n".join(lines)
 
 
