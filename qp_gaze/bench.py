@@ -429,6 +429,9 @@ s.sim.set_target = timed("sim.set_target", s.sim.set_target)
 s.perception.observe = timed("perception frame", s.perception.observe)
 s.perception.estimate = timed("perception.estimate", s.perception.estimate)
 s.controller.step = timed("controller.step", s.controller.step)
+b = loop.behaviour
+b.reference = timed("behaviour.reference", b.reference)
+b.after = timed("behaviour.after (gaze state, events)", b.after)
 loop_module.safety_layer = timed("safety layer", loop_module.safety_layer)
 s.sim.step = timed("sim.step", s.sim.step)
 loop.tick()  # warm-up (numba, OSQP)
@@ -457,8 +460,9 @@ def loop_sections(sim_s: float = 10.0) -> dict[str, dict[str, float]]:
     """Where a tick of the projected-perception closed loop goes, in a fresh process: each
     part's median time per call [µs] and that times its calls per tick (the perception frame
     runs at 60 Hz of the 100 Hz ticks; the estimate is read every tick and once per frame),
-    exclusive of the timed parts it calls; the tick's median; the rest is the loop's own
-    bookkeeping. Every part is timed (≈ 0.3 µs of timing each)."""
+    exclusive of the timed parts it calls (the behaviour layer's reference and after — gaze
+    state, events — too); the tick's median; the rest is the loop's own bookkeeping. Every part
+    is timed (≈ 0.3 µs of timing each)."""
     import subprocess
 
     args = [sys.executable, "-c", _SECTIONS_CHILD, str(TASK_FILE), str(sim_s), "sim.kind=mujoco",

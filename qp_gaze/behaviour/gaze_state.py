@@ -28,7 +28,9 @@ class GazeState:
     @classmethod
     def of(cls, model: HeadModel, q: np.ndarray | None = None) -> GazeState:
         """The state at q (updates the model's kinematics to q), or — q None — at the
-        configuration the model was last updated to (no kinematics computed again)."""
+        configuration the model was last updated to: pinocchio's frames, or after the
+        compiled control tick's deferred update the eye points of a compiled chain
+        (:meth:`HeadModel.eye_points`, ≈ 1 µs; pinocchio stays deferred)."""
         if q is not None:
             model.update(q)
         centres, tips = model.eye_points()
