@@ -406,6 +406,8 @@ class PerceptionConfig(_Strict):
     # from the filter's prediction (seen from the eyes) restarts the filter: a target jump
     hold_s: NonNegFloat  # after losing the target: hold the last estimate this long,
     predict_s: NonNegFloat  # then extrapolate with the filter's ṙ this long, then rest
+    foveal: bool  # also find the target in the narrow images; once both see it, triangulate
+    # with the narrow pair (not in the paper: qp_gaze.perception.pipeline)
 
 
 class SaccadesConfig(_Strict):

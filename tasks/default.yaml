@@ -100,6 +100,8 @@ perception:             # how the controller learns r, ṙ
                          # restarts the filter: a target jump, not a fast target
   hold_s: 0.2            # target lost: hold the last estimate,
   predict_s: 0.5         # then extrapolate this long, then return to rest
+  foveal: false          # also find the target in the narrow images and, once both see it,
+                         # triangulate with them (not in the paper; README: foveal perception)
 
 model_errors:            # perturb the simulated head (MuJoCo) vs the controller's model
   link_offset_mm: 0.0

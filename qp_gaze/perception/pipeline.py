@@ -36,6 +36,23 @@ Per vision frame (:meth:`Perception.observe`, at ``perception.rate_hz``):
    The frame's triangulation, filter step and these tests are one compiled call
    (:func:`stereo_frame`).
 
+**Foveal perception** (``perception.foveal: true``; not in the paper, off by default). The paper
+finds the target in the wide pair only and holds it in the centre of the narrow images — which
+no wide measurement can do exactly on a real head: the narrow camera sits h = 18 mm below its
+wide one and corrects that parallax with the wide pair's depth, so an eye-pan zero error Δ
+(a vergence error: inverse depth off by Δ/B) leaves it f_n·(h/B)·|Δ| off (10.9 px for
+|Δ| = 1.74°), and a mount error between a narrow camera and its wide one is invisible to any
+loop through the wide images. With ``foveal``, step 1 also finds the target in both narrow
+cameras (projected or rendered, as the wide ones) and, once both see it, step 2 triangulates
+the narrow pair instead of the wide one. The point then lies on both narrow rays as the model
+places them, so aiming the model's optical axes at it turns each real narrow camera onto its
+own measured ray: the target lands in the narrow images' centres whatever the depth error —
+what remains is the narrow pair's own vertical disparity (two narrow cameras tilted against
+each other, which the shared eye tilt cannot serve both ways). The wide pair finds the target
+and drives the saccades onto it; the narrow pair takes over within their 22° (a switch is a
+filter restart when the two disagree by more than ``jump_deg``). Costs two more projections, or
+two more renders (≈ 9 ms each here), per frame.
+
 ``truth`` skips all of it: r, ṙ are the scenario's (status ``"truth"``).
 
 Target loss (either camera misses it), with t_miss the time of
@@ -85,6 +102,12 @@ Status = Literal["seen", "held", "predicted", "lost", "truth"]
 _NAN2 = np.full((2, 2), np.nan)
 _NAN3 = np.full(3, np.nan)
 _NO_NOISE = np.zeros(0)
+
+
+def _intrinsics_rows(cams: tuple[PinholeCamera, ...]) -> np.ndarray:
+    """(fx, fy, cx, cy, width, height) [px] per camera, (n, 6)."""
+    return np.array([[c.fx, c.fy, c.cx, c.cy, c.width, c.height] for c in cams],
+                    float).reshape(-1, 6)
 
 
 def project_inside(camera: PinholeCamera, R: np.ndarray, p: np.ndarray,
@@ -266,6 +289,8 @@ class Estimate:
             (:mod:`~qp_gaze.perception.triangulate`; NaN if none).
         depth_confident: whether that depth was bounded (ŵ − 3σ_ŵ > 0); rays that do not meet
             ahead give only a direction (a point 1 km away along it).
+        foveal: the latest frame's point was triangulated by the narrow pair
+            (``perception.foveal``: both narrow cameras saw the target), not the wide one.
     """
 
     t: float
@@ -277,16 +302,20 @@ class Estimate:
     cameras: tuple[str, ...]
     depth_sigma_m: float = float("nan")
     depth_confident: bool = False
+    foveal: bool = False
 
 
 @dataclass(frozen=True)
 class Observation(Estimate):
     """The result of one vision frame: the :class:`Estimate` at the frame's time, plus the raw
-    triangulated point ``r_measured`` [m] (NaN if the frame gave none) and the blob sizes
-    ``pixel_count`` per camera (rendered mode; 0 if not seen or not rendered)."""
+    triangulated point ``r_measured`` [m] (NaN if the frame gave none), the blob sizes
+    ``pixel_count`` per wide camera (rendered mode; 0 if not seen or not rendered) and, with
+    ``perception.foveal``, the target's pixels in the narrow cameras ``narrow_uv`` [px] (NaN
+    rows where not seen; (0, 2) without)."""
 
     r_measured: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     pixel_count: tuple[int, ...] = ()
+    narrow_uv: np.ndarray = field(default_factory=lambda: np.full((0, 2), np.nan))
 
 
 class Perception:
@@ -316,6 +345,7 @@ class Perception:
         predict_s: float,
         seed: int = 0,
         jump_deg: float = 180.0,
+        foveal: bool = False,
     ) -> None:
         self.mode: Mode = mode
         self.model = model
@@ -339,19 +369,28 @@ class Perception:
                 "allowed for this robot: truth")
         self.cameras: tuple[str, ...] = wides if mode != "truth" else ()
         self.intrinsics: tuple[PinholeCamera, ...] = tuple(model.cameras[c] for c in self.cameras)
-        # the wide cameras' poses in the controller's model: the compiled chain with the camera
+        # foveal: the narrow pair too, triangulated once both see the target (module docstring)
+        self.foveal = bool(foveal) and mode != "truth"
+        self.narrow: tuple[str, ...] = (tuple(e.narrow for e in model.eyes) if self.foveal
+                                        else ())
+        # the cameras' poses in the controller's model: the compiled chain with the camera
         # frames as its tip rows (tested against pinocchio to 1e-12, tests/test_kernels.py)
         pm = model.pin_model
+        frames = (*self.cameras, *self.narrow)
         self._chain = Chain.from_pinocchio(
             pm, {name: i for i, name in enumerate(model.names)},
-            [pm.getFrameId(c) for c in self.cameras])
+            [pm.getFrameId(c) for c in frames])
         n_rows = self._chain.rows_f.shape[0]
-        self._cam_idx = np.arange(n_rows - len(self.cameras), n_rows)  # their rows
-        self._k = np.array([[c.fx, c.fy, c.cx, c.cy, c.width, c.height]
-                            for c in self.intrinsics], float).reshape(-1, 6)
-        self._sim_k: dict[int, np.ndarray] = {}  # a sim's own intrinsics, where it has them
+        first = n_rows - len(frames)
+        self._cam_idx = np.arange(first, first + len(self.cameras))  # their rows
+        self._fov_idx = np.arange(first + len(self.cameras), n_rows)
+        self._k = _intrinsics_rows(self.intrinsics)
+        self._k_fov = _intrinsics_rows(tuple(model.cameras[c] for c in self.narrow))
+        self._sim_k: dict[tuple[int, tuple[str, ...]], np.ndarray] = {}  # a sim's own
+        # intrinsics, where it has them
         self._tri = np.empty(OUT_SIZE)
         self._sim_rows = np.empty((len(self.cameras), 12))
+        self._sim_rows_fov = np.empty((len(self.narrow), 12))
         self.rest_point = self._rest_point(model)
         self._worker: CameraWorker | None = None  # renders self.cameras[0] (see prepare)
         self._worker_sim: Any = None
@@ -369,7 +408,7 @@ class Perception:
             filter=TargetFilter(**cfg.filter.model_dump()),
             hsv_low=cfg.hsv_low, hsv_high=cfg.hsv_high, min_blob_px=cfg.min_blob_px,
             pixel_noise_px=cfg.pixel_noise_px, hold_s=cfg.hold_s, predict_s=cfg.predict_s,
-            seed=seed, jump_deg=cfg.jump_deg,
+            seed=seed, jump_deg=cfg.jump_deg, foveal=cfg.foveal,
         )
 
     @staticmethod
@@ -389,7 +428,8 @@ class Perception:
         self._hold = (self.rest_point.copy(), np.zeros(3))
         self._truth: tuple[float, np.ndarray, np.ndarray] | None = None
         self._uv = _NAN2[: len(self.cameras)].copy()
-        self._last_bbox: list[tuple[int, int, int, int] | None] = [None, None]
+        self._last_bbox: list[tuple[int, int, int, int] | None] = [None, None, None, None]
+        self._foveal_frame = False  # the latest frame's point came from the narrow pair
         self._residual = float("nan")
         self._depth = (float("nan"), False)
         self._direction_only = False  # the filter holds only a direction (started from FAR)
@@ -457,14 +497,28 @@ class Perception:
         if q is None:
             raise ValueError(f"perception mode {self.mode!r} needs the configuration q")
         chain, f, out = self._chain, self.filter, self._tri
+        uv_n = _NAN2
         if self.mode == "projected":
-            uv = self._pixels_projected(sim, np.asarray(true_target, float), self._full_q(q))
+            target, qf = np.asarray(true_target, float), self._full_q(q)
+            uv = self._pixels_projected(sim, target, qf, self.cameras, self._cam_idx, self._k,
+                                        self._sim_rows)
+            if self.foveal:
+                uv_n = self._pixels_projected(sim, target, qf, self.narrow, self._fov_idx,
+                                              self._k_fov, self._sim_rows_fov)
             counts = (0, 0)
         else:
             forward(self._full_q(q), chain.rows_f, chain.rows_i, chain.pose)
             uv, counts = self._pixels_rendered(sim)
+            if self.foveal:
+                uv_n = self._narrow_rendered(sim)
         if getattr(sim, "base_moving", False):  # the model's poses are in the base frame
             poses_to_world(chain.pose, self._cam_idx, *sim.base_pose())
+            if self.foveal:
+                poses_to_world(chain.pose, self._fov_idx, *sim.base_pose())
+        # foveal: the narrow pair's point once both narrow cameras see the target
+        fov = self.foveal and bool(np.isfinite(uv_n).all())
+        idx, k, uv_t = (self._fov_idx, self._k_fov, uv_n) if fov else (self._cam_idx, self._k,
+                                                                        uv)
 
         r_meas = _NAN3
         residual = depth_sigma = float("nan")
@@ -475,7 +529,7 @@ class Perception:
             raise ValueError(f"frame at t = {t} s, before the filter's time {f.t} s")
         x, P = f.state_arrays()
         kind, fused = stereo_frame(
-            chain.pose, self._cam_idx, self._k, uv, f.pixel_sigma_px, out, x, P,
+            chain.pose, idx, k, uv_t, f.pixel_sigma_px, out, x, P,
             max(t - f.t, 0.0) if initialised else 0.0, f.accel_sigma_m_s2**2,
             f.meas_sigma_m**2, initialised, self._direction_only, self.jump_rad)
         if kind != NONE:  # NONE where a camera did not see the target (NaN pixels)
@@ -497,9 +551,11 @@ class Perception:
         self._uv = uv
         self._residual = residual
         self._depth = (depth_sigma, confident)
+        self._foveal_frame = fov and kind != NONE
         r, v, status = self._rv(t)
         obs = Observation(t, r, v, status, uv, residual, self.cameras, depth_sigma, confident,
-                          r_meas if kind != NONE else _NAN3.copy(), counts)
+                          self._foveal_frame, r_meas if kind != NONE else _NAN3.copy(), counts,
+                          uv_n.copy() if self.foveal else _NAN2[:0].copy())
         self.last_observation = obs
         return obs
 
@@ -513,39 +569,38 @@ class Perception:
         raise ValueError(f"q needs {m.n_joints} (head) or {m.nq} (head + virtual) entries, "
                          f"got shape {q.shape}")
 
-    def _pixels_projected(self, sim: Any, target: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """The target's pixels in the *simulated* wide cameras (MuJoCo's own poses and, where
-        it has them, intrinsics; the model's for a sim without cameras), NaN where outside,
-        behind or occluded, plus noise; the model's camera poses at q into the chain's rows."""
-        rows = self._sim_rows
+    def _pixels_projected(self, sim: Any, target: np.ndarray, q: np.ndarray,
+                          names: tuple[str, ...], cam_idx: np.ndarray, k: np.ndarray,
+                          rows: np.ndarray) -> np.ndarray:
+        """The target's pixels in the *simulated* cameras ``names`` (the wide pair, or the
+        narrow one; MuJoCo's own poses and, where it has them, intrinsics; the model's for a sim
+        without cameras), NaN where outside, behind or occluded, plus noise; the model's camera
+        poses at q into the chain's rows cam_idx (intrinsics k, the sim's poses into rows)."""
         view = getattr(sim, "camera_view", None)
         own, sees = False, -1
         if callable(view):  # poses and line-of-sight checks in one call (MuJoCo)
-            sees = view(self.cameras, rows)
+            sees = view(names, rows)
         elif callable(getattr(sim, "camera_pose", None)):
-            for i, name in enumerate(self.cameras):
+            for i, name in enumerate(names):
                 R, p = sim.camera_pose(name)
                 rows[i, :9], rows[i, 9:] = R.reshape(9), p
         else:
             own = True
-        k = self._k
         intrinsics = getattr(sim, "camera_intrinsics", None)
         if callable(intrinsics):  # what the simulated cameras render with (ground truth)
-            k = self._sim_k.get(id(sim))
+            key = (id(sim), names)
+            k = self._sim_k.get(key)
             if k is None:
-                k = self._sim_k[id(sim)] = np.array(
-                    [[c.fx, c.fy, c.cx, c.cy, c.width, c.height]
-                     for c in (intrinsics(n) for n in self.cameras)], float)
+                k = self._sim_k[key] = _intrinsics_rows(tuple(intrinsics(n) for n in names))
         c = self._chain
-        uv = np.empty((len(self.cameras), 2))
-        seen = project_frame(q, c.rows_f, c.rows_i, c.pose, self._cam_idx, own, rows, k,
-                             target, uv)
+        uv = np.empty((len(names), 2))
+        seen = project_frame(q, c.rows_f, c.rows_i, c.pose, cam_idx, own, rows, k, target, uv)
         if not seen:
             return uv
         seen &= sees  # occluded cameras: the line of sight is blocked
         visible = getattr(sim, "target_visible", None) if sees < 0 else None
         if visible is not None:  # a sim without camera_view: its line-of-sight check
-            for i, name in enumerate(self.cameras):
+            for i, name in enumerate(names):
                 if seen >> i & 1 and not visible(name):
                     seen &= ~(1 << i)
         # the noise of the cameras that see it, in camera order (one draw: the same numbers)
@@ -582,6 +637,20 @@ class Perception:
                 counts[i] = blob.pixel_count
         return uv, tuple(counts)
 
+    def _narrow_rendered(self, sim: Any) -> np.ndarray:
+        """The target's pixels [px] in the two narrow cameras, rendered and segmented here (as
+        the wide ones; NaN rows where not seen)."""
+        uv = _NAN2.copy()
+        for i, name in enumerate(self.narrow):
+            cam = self.model.cameras[name]
+            image = sim.render(name, cam.width, cam.height, skybox=False)
+            blob = segment_tracked(image, self._last_bbox[2 + i], self.hsv_low, self.hsv_high,
+                                   self.min_blob_px)
+            self._last_bbox[2 + i] = blob.bbox if blob is not None else None
+            if blob is not None:
+                uv[i] = blob.uv
+        return uv
+
     # ------------------------------------------------------------------ control-rate readout
 
     def _status_at(self, t: float) -> Status:
@@ -602,7 +671,8 @@ class Perception:
         """(r, ṙ) for the controller at time t [s] (see the module docstring for the status)."""
         t = float(t)
         r, v, status = self._rv(t)
-        return Estimate(t, r, v, status, self._uv, self._residual, self.cameras, *self._depth)
+        return Estimate(t, r, v, status, self._uv, self._residual, self.cameras, *self._depth,
+                        self._foveal_frame)
 
     def _rv(self, t: float) -> tuple[np.ndarray, np.ndarray, Status]:
         status = self._status_at(t)
