@@ -159,15 +159,32 @@ class LimitsConfig(_Strict):
 # --------------------------------------------------------------------------- controller
 
 
+MAX_ITER_CAP = 10_000  # the largest iteration cap a solver may be given (see QpSettings)
+
+
 class QpSettings(_Strict):
     solver: Literal["osqp", "daqp", "proxsuite", "boxqp"]
     priority: Literal["soft", "strict"]
     damping: Annotated[float, Field(ge=0, le=1e3, allow_inf_nan=False)]
     eps_abs: Annotated[float, Field(gt=0, le=1e-2, allow_inf_nan=False)]
     eps_rel: Annotated[float, Field(ge=0, le=1e-2, allow_inf_nan=False)]
-    max_iter: Annotated[int, Field(ge=1, le=1_000_000)]
+    # Iteration caps (no solve may block the loop; a capped solve is a counted fallback). The
+    # upper bounds keep a capped tick under ~20 ms at the costs measured here (strict priority's
+    # OSQP ≈ 1.8 µs per iteration, proxsuite ≈ 1.7 µs per inner iteration): a larger cap is no
+    # cap. The defaults (tasks/default.yaml) keep one tick under 5 ms.
+    max_iter: Annotated[int, Field(ge=1, le=MAX_ITER_CAP)]
     polishing: bool
     scaling: Annotated[int, Field(ge=0, le=100)]
+    proxsuite_max_iter: Annotated[int, Field(ge=1, le=MAX_ITER_CAP)]
+    proxsuite_max_iter_in: Annotated[int, Field(ge=1, le=MAX_ITER_CAP)]
+
+    @model_validator(mode="after")
+    def _proxsuite_cap(self) -> QpSettings:
+        worst = self.proxsuite_max_iter * self.proxsuite_max_iter_in
+        if worst > MAX_ITER_CAP:
+            raise ValueError(f"proxsuite_max_iter × proxsuite_max_iter_in = {worst} inner "
+                             f"iterations per solve is no cap; allowed: ≤ {MAX_ITER_CAP}")
+        return self
 
     @model_validator(mode="after")
     def _boxqp(self) -> QpSettings:

@@ -9,6 +9,17 @@ with fixed sizes (n, m) so that every solver's workspace is built once.
   which rebuilds OSQP every call).
 - :class:`DaqpBackend` — DAQP's dual active-set solver (dense; exact active set).
 - :class:`ProxsuiteBackend` — proxsuite's dense ProxQP.
+
+No solve may block the control loop: every backend stops at an iteration cap and reports that
+as a failure (:class:`NoSolutionFound` whose status says ``iteration cap``), which the controller
+turns into a counted fallback. The caps are iteration counts, not wall time, so that a solve is
+the same on a loaded machine as on a quiet one. ``max_iter`` caps OSQP's ADMM iterations, DAQP's
+active-set iterations (and the compiled box QP's); proxsuite's ProxQP runs up to
+``proxsuite_max_iter`` outer (proximal) iterations of up to ``proxsuite_max_iter_in`` inner
+(semi-smooth Newton) ones each, so its work is capped at their product: with its defaults
+(10 000 × 1 500) one strict-priority stage-2 solve took 6·10⁶ inner iterations, 10–30 s.
+A caller may lower ``max_iter`` for one solve (``solve(..., max_iter=k)``: strict priority's
+stage 2 gets what stage 1 left of the tick's budget).
 """
 
 from __future__ import annotations
@@ -29,6 +40,16 @@ class SolverSettings:
     max_iter: int
     polishing: bool
     scaling: int  # OSQP only: Ruiz equilibration passes (0: off)
+    proxsuite_max_iter: int  # proxsuite only: outer (proximal) iterations per solve
+    proxsuite_max_iter_in: int  # proxsuite only: inner iterations per outer iteration
+
+
+CAPPED = "iteration cap reached"  # in the status of every capped solve
+
+
+def capped(solver: str, detail: str) -> NoSolutionFound:
+    """The failure of a solve stopped by its iteration cap (a counted fallback)."""
+    return NoSolutionFound(solver, f"{CAPPED} ({detail})")
 
 
 class QpBackend(ABC):
@@ -44,8 +65,15 @@ class QpBackend(ABC):
     @abstractmethod
     def solve(self, H: np.ndarray, g: np.ndarray, lb: np.ndarray | None, ub: np.ndarray | None,
               C: np.ndarray | None = None, cl: np.ndarray | None = None,
-              cu: np.ndarray | None = None) -> np.ndarray:
-        """Return x; raise :class:`NoSolutionFound` if the solver did not solve."""
+              cu: np.ndarray | None = None, max_iter: int | None = None) -> np.ndarray:
+        """Return x; raise :class:`NoSolutionFound` if the solver did not solve (its status
+        says ``iteration cap reached`` if it stopped at its cap). ``max_iter``: this solve's
+        cap if lower than ``settings.max_iter`` (not used by proxsuite, capped by its own)."""
+
+    def cap(self, max_iter: int | None) -> int:
+        """This solve's iteration cap: ``settings.max_iter``, or ``max_iter`` if lower (≥ 1)."""
+        cap = self.settings.max_iter
+        return cap if max_iter is None else max(1, min(cap, int(max_iter)))
 
 
 def osqp_settings(settings: SolverSettings) -> dict:
@@ -89,14 +117,16 @@ class OsqpBackend(QpBackend):
         self._solver.setup(P=P, q=np.zeros(n), A=A, l=-np.ones(nb + m), u=np.ones(nb + m),
                            **osqp_settings(settings))
         self._solved = int(osqp.SolverStatus.OSQP_SOLVED)
-        # The compiled solver under osqp.OSQP: its update/solve wrappers cost more than the
-        # update itself (a ±OSQP_INFTY clip of l, u — a no-op here, every bound is finite — a
-        # derivative cache and a results namespace built per call).
-        self._ext = self._solver._solver
+        self._max_iter_reached = int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED)
+        self._max_iter = settings.max_iter  # the cap OSQP holds now
 
-    def solve(self, H, g, lb, ub, C=None, cl=None, cu=None):
-        nb, ext = self._nb, self._ext
+    def solve(self, H, g, lb, ub, C=None, cl=None, cu=None, max_iter=None):
+        nb, solver = self._nb, self._solver
         lo, up = self._l, self._u
+        cap = self.cap(max_iter)
+        if cap != self._max_iter:
+            solver.update_settings(max_iter=cap)
+            self._max_iter = cap
         if nb:
             lo[:nb] = lb
             up[:nb] = ub
@@ -106,14 +136,17 @@ class OsqpBackend(QpBackend):
             lo[nb:] = cl
             up[nb:] = cu
             Ax = self._A_dense.take(self._A_flat)
-        ext.update_data_vec(g, lo, up)
-        ext.update_data_mat(P_x=H.take(self._P_flat), P_i=None, A_x=Ax, A_i=None)
-        ext.solve()
-        info = ext.info
+        # osqp's public interface (its update clips l, u to ±OSQP_INFTY: a no-op here)
+        solver.update(q=g, l=lo, u=up, Px=H.take(self._P_flat), Ax=Ax)
+        res = solver.solve(raise_error=False)
+        info = res.info
         self.iterations = int(info.iter)
-        if int(info.status_val) != self._solved:
+        status = int(info.status_val)
+        if status == self._max_iter_reached:
+            raise capped(self.name, f"{cap} iterations, n={self.n}")
+        if status != self._solved:
             raise NoSolutionFound(self.name, f"{info.status} (n={self.n})")
-        return np.array(ext.solution.x)
+        return np.array(res.x)
 
 
 class DaqpBackend(QpBackend):
@@ -130,8 +163,13 @@ class DaqpBackend(QpBackend):
         self._bl = np.full(n + m, -self._INF)
         self._C = np.zeros((m, n))
 
-    def solve(self, H, g, lb, ub, C=None, cl=None, cu=None):
+    _FLAGS = {-1: "infeasible", -2: "cycling", -3: "unbounded", -5: "non-convex",
+              -6: "overdetermined initial active set"}
+    ITERLIMIT = -4  # DAQP's exit flag of a solve stopped by its iteration limit
+
+    def solve(self, H, g, lb, ub, C=None, cl=None, cu=None, max_iter=None):
         n = self.n
+        cap = self.cap(max_iter)
         if self.box:
             self._bu[:n] = ub
             self._bl[:n] = lb
@@ -142,11 +180,13 @@ class DaqpBackend(QpBackend):
             self._sense[n:] = np.where(cl == cu, 5, 0)  # 5 = ACTIVE | IMMUTABLE: equality
         x, _, flag, info = self._daqp.solve(
             H, g, self._C, self._bu, self._bl, self._sense,
-            primal_tol=self.settings.eps_abs, iter_limit=self.settings.max_iter,
+            primal_tol=self.settings.eps_abs, iter_limit=cap,
         )
         self.iterations = int(info["iterations"])
+        if flag == self.ITERLIMIT:
+            raise capped(self.name, f"{cap} iterations")
         if flag != 1:
-            raise NoSolutionFound(self.name, f"exit flag {flag}")
+            raise NoSolutionFound(self.name, f"exit flag {flag} ({self._FLAGS.get(flag, '?')})")
         return np.asarray(x)
 
 
@@ -162,14 +202,15 @@ class ProxsuiteBackend(QpBackend):
         s = self._qp.settings
         s.eps_abs = settings.eps_abs
         s.eps_rel = settings.eps_rel
-        s.max_iter = settings.max_iter
+        s.max_iter = settings.proxsuite_max_iter
+        s.max_iter_in = settings.proxsuite_max_iter_in
         s.verbose = False
         # proxsuite's default guess: its warm start from the previous result reported false
         # primal infeasibility on 1 % of jumpy strict-priority ticks here.
         s.initial_guess = proxsuite.proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
         self._initialised = False
 
-    def solve(self, H, g, lb, ub, C=None, cl=None, cu=None):
+    def solve(self, H, g, lb, ub, C=None, cl=None, cu=None, max_iter=None):
         call = self._qp.update if self._initialised else self._qp.init
         C, cl, cu = (C, cl, cu) if self.m else (None, None, None)
         if self.box:
@@ -179,7 +220,11 @@ class ProxsuiteBackend(QpBackend):
         self._initialised = True
         self._qp.solve()
         info = self._qp.results.info
-        self.iterations = int(info.iter)
+        self.iterations = int(info.iter)  # inner iterations, ≤ max_iter·(max_iter_in + 1)
+        if info.status == self._px.QPSolverOutput.PROXQP_MAX_ITER_REACHED:
+            s = self.settings
+            raise capped(self.name, f"{int(info.iter_ext)} outer, {self.iterations} inner "
+                         f"iterations; caps {s.proxsuite_max_iter} × {s.proxsuite_max_iter_in}")
         if info.status != self._px.QPSolverOutput.PROXQP_SOLVED:
             raise NoSolutionFound(self.name, str(info.status))
         return np.asarray(self._qp.results.x)

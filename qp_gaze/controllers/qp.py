@@ -21,6 +21,13 @@ priority runs on the numpy rows. Both read the same laws.
 The returned q̇ is projected onto the bounds (a no-op up to the solver's tolerance), so no limit
 is ever crossed; when a solver fails, a damped pseudoinverse clipped to the bounds is sent and
 counted in :attr:`QpController.fallbacks`.
+
+No solve blocks the loop: every solver stops at an iteration cap (``max_iter``; proxsuite's
+``proxsuite_max_iter`` × ``proxsuite_max_iter_in``, :mod:`qp_gaze.controllers.backends`), and a
+capped solve is a fallback whose status says ``iteration cap reached``. ``max_iter`` is the
+budget of one tick: strict priority's stage 2 gets what stage 1 left of it. When stage 2 fails
+(capped or not), the gaze-optimal stage-1 command is sent with the status ``fallback: stage 2:
+…`` (counted in :attr:`QpController.stage2_skipped`).
 """
 
 from __future__ import annotations
@@ -31,7 +38,7 @@ import time
 
 import numpy as np
 
-from qp_gaze.controllers.backends import BACKENDS, SolverSettings, osqp_settings
+from qp_gaze.controllers.backends import BACKENDS, CAPPED, SolverSettings, osqp_settings
 from qp_gaze.controllers.base import Controller, ControlResult, all_finite, clip_into_new
 from qp_gaze.controllers.pinv import weighted_pinv
 from qp_gaze.errors import NoSolutionFound
@@ -49,7 +56,7 @@ STAGE1_REGULARISATION = 1e-4
 STAGE2_SCALING = 10  # OSQP's Ruiz passes in strict priority's stage 2 (its default)
 
 
-_BOXQP_FAILURES = {box_qp.MAX_ITER_FAILED: "iteration limit", box_qp.NOT_CONVEX:
+_BOXQP_FAILURES = {box_qp.MAX_ITER_FAILED: CAPPED, box_qp.NOT_CONVEX:
                    "Hessian not positive definite", box_qp.INFEASIBLE: "bounds cross (lb > ub)"}
 
 
@@ -67,7 +74,10 @@ class QpController(Controller):
     solver: ``osqp`` | ``daqp`` | ``proxsuite`` | ``boxqp`` (compiled active set; soft only).
     priority: ``soft`` (weighted sum) | ``strict`` (secondary tasks inside the gaze optimum).
     damping: λ, weight of ‖q̇‖²_W.
-    eps_abs, eps_rel, max_iter, polishing: solver tolerances (polishing: OSQP only).
+    eps_abs, eps_rel, polishing: solver tolerances (polishing: OSQP only).
+    max_iter: iteration cap of one tick (OSQP, DAQP, boxqp; strict: both stages together).
+    proxsuite_max_iter, proxsuite_max_iter_in: proxsuite's caps — outer iterations per solve,
+        inner iterations per outer one.
     scaling: OSQP's Ruiz equilibration passes on the box-constrained QPs — soft priority and
         strict's stage 1 — (0: off); stage 2 always uses OSQP's default (STAGE2_SCALING).
     """
@@ -77,7 +87,8 @@ class QpController(Controller):
     def __init__(self, model: HeadModel, tasks: TaskSet, dt: float,
                  joint_weights: np.ndarray | None = None, *, solver: str, priority: str,
                  damping: float, eps_abs: float, eps_rel: float, max_iter: int,
-                 polishing: bool, scaling: int) -> None:
+                 polishing: bool, scaling: int, proxsuite_max_iter: int,
+                 proxsuite_max_iter_in: int) -> None:
         super().__init__(model, tasks, dt, joint_weights)
         if solver not in BACKENDS and solver != "boxqp":
             raise ValueError(f"unknown QP solver {solver!r}; allowed: "
@@ -89,7 +100,11 @@ class QpController(Controller):
         self.solver = solver
         self.priority = priority
         self.damping = damping
-        self.settings = SolverSettings(eps_abs, eps_rel, max_iter, polishing, scaling)
+        if min(max_iter, proxsuite_max_iter, proxsuite_max_iter_in) < 1:
+            raise ValueError("iteration caps max_iter, proxsuite_max_iter and "
+                             "proxsuite_max_iter_in must be ≥ 1")
+        self.settings = SolverSettings(eps_abs, eps_rel, max_iter, polishing, scaling,
+                                       proxsuite_max_iter, proxsuite_max_iter_in)
         self.fallbacks = 0
         self.stage2_skipped = 0
         self._tick: SoftTick | None = None
@@ -146,12 +161,13 @@ class QpController(Controller):
             return gaze.b, exact, 0
         H, g = _normal_equations([gaze], self.model.nq)
         qdot1 = self._stage1.solve(H + STAGE1_REGULARISATION * self._reg, g, lb, ub)
+        # (the cap of stage 1 is the tick's whole budget; stage 2 gets what it leaves)
         # Clip so that stage 2 is exactly feasible (q̇₁ itself is a solution of it).
         qdot1 = np.clip(qdot1, lb, ub)
         return gaze.A @ qdot1, qdot1, self._stage1.iterations
 
     def _secondary_in_nullspace(self, J: np.ndarray, d: np.ndarray, secondary: list[TaskRows],
-                                lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
+                                lb: np.ndarray, ub: np.ndarray, max_iter: int) -> np.ndarray:
         """Stage 2: q̇ = q̇_p + Z·z with J·q̇_p = d (W-least-norm) and J·Z = 0, so the gaze rows
         get exactly d whatever z is; z minimises the secondary terms + λ‖q̇‖²_W in the bounds.
 
@@ -173,7 +189,8 @@ class QpController(Controller):
         # Scale the objective to O(1): the solvers' dual tolerances are absolute, and
         # a tiny H (λ alone) would otherwise leave z loose by tolerance/λ.
         scale = 1.0 / max(float(np.max(np.diag(Hz))), 1e-300)
-        z = self._stage2.solve(Hz * scale, gz * scale, None, None, Z, lb - qdot_p, ub - qdot_p)
+        z = self._stage2.solve(Hz * scale, gz * scale, None, None, Z, lb - qdot_p, ub - qdot_p,
+                               max_iter=max_iter)
         return qdot_p + Z @ z
 
     def step(self, q: np.ndarray, r: np.ndarray, rdot: np.ndarray, t: float) -> ControlResult:
@@ -213,12 +230,17 @@ class QpController(Controller):
             else:
                 why = (f"osqp exit flag {flag}" if flag else "non-finite solution" if
                        status == osqp_c.OSQP_SOLVED else
+                       f"{CAPPED} ({self.settings.max_iter} iterations, n={self.model.nq})"
+                       if status == osqp_c.OSQP_MAX_ITER_REACHED else
                        f"{oc.status_text(status)} (n={self.model.nq})")
-                res = self._fallback(k.J, k.b, k.lb, k.ub, NoSolutionFound("osqp", why))
+                res = self._fallback(k.J, k.b, k.lb, k.ub, NoSolutionFound("osqp", why),
+                                     int(iters))
         elif self._stage1 is None:
             res = (ControlResult(k.qdot.copy(), "solved", code) if code >= 0 else
                    self._fallback(k.J, k.b, k.lb, k.ub,
-                                  NoSolutionFound("boxqp", _BOXQP_FAILURES[code])))
+                                  NoSolutionFound("boxqp", _BOXQP_FAILURES[code]),
+                                  self.settings.max_iter if code == box_qp.MAX_ITER_FAILED
+                                  else 0))
         else:
             try:
                 qdot = self._stage1.solve(k.H, k.g, k.lb, k.ub)
@@ -227,7 +249,7 @@ class QpController(Controller):
                 res = ControlResult(clip_into_new(qdot, k.lb, k.ub), "solved",
                                     self._stage1.iterations)
             except Exception as exc:  # any solver fault (status, exception): the safe command
-                res = self._fallback(k.J, k.b, k.lb, k.ub, exc)
+                res = self._fallback(k.J, k.b, k.lb, k.ub, exc, self._stage1.iterations)
         res.solve_time_s = time.perf_counter() - start
         return res
 
@@ -264,14 +286,17 @@ class QpController(Controller):
             if not all_finite(qdot):
                 raise NoSolutionFound(self.solver, "non-finite solution")
         except Exception as exc:  # any solver fault (status, exception): the safe command
-            return self._fallback(gaze.A, gaze.b, lb, ub, exc)
+            capped_at = (self.settings.max_iter if self.solver == "boxqp" else
+                         self._stage1.iterations)
+            return self._fallback(gaze.A, gaze.b, lb, ub, exc, capped_at)
         return ControlResult(clip_into_new(qdot, lb, ub), "solved", iters)
 
     def _fallback(self, J: np.ndarray, b: np.ndarray, lb: np.ndarray, ub: np.ndarray,
-                  exc: Exception) -> ControlResult:
+                  exc: Exception, iterations: int = 0) -> ControlResult:
         """The safe command when the solver fails: a damped pseudoinverse of the gaze rows
         (λ_max = ε = FALLBACK_DAMPING) clipped into the bounds, or holding still if even that is
-        not finite. Counted in :attr:`fallbacks`; the next tick tries the solver again."""
+        not finite. Counted in :attr:`fallbacks`; the next tick tries the solver again.
+        ``iterations``: what the failed solve ran (reported in the result)."""
         self.fallbacks += 1
         try:
             Jp, _ = weighted_pinv(J, self.W, FALLBACK_DAMPING, FALLBACK_DAMPING)
@@ -281,26 +306,31 @@ class QpController(Controller):
         if not np.all(np.isfinite(qdot)):
             qdot = np.zeros(self.model.nq)
         what = exc if isinstance(exc, NoSolutionFound) else f"{type(exc).__name__}: {exc}"
-        return ControlResult(np.clip(qdot, lb, ub), f"fallback: {what}")
+        return ControlResult(np.clip(qdot, lb, ub), f"fallback: {what}", int(iterations))
 
     def _solve_strict(self, state: TickState) -> ControlResult:
         """Two stages (see the module docstring), on the plain rows (not the fast soft path)."""
         lb, ub = self._bounds_of(state)
         gaze = self.tasks.primary_rows(self.model, state)
         secondary = self.tasks.secondary_rows(self.model, state)
+        status = "solved"
         try:
             d, qdot1, iters = self._gaze_optimum(gaze, lb, ub)
             try:
-                qdot = self._secondary_in_nullspace(gaze.A, d, secondary, lb, ub)
+                qdot = self._secondary_in_nullspace(gaze.A, d, secondary, lb, ub,
+                                                    self.settings.max_iter - iters)
                 iters += self._stage2.iterations if self._stage2 else 0
-            except Exception:
+            except Exception as exc:
                 # When bounds pin the gaze optimum, stage 2's feasible set is a thin face that
-                # a first-order solver may not converge on; q̇₁ is gaze-optimal and safe, so
-                # the secondary tasks just sit this tick out.
+                # a first-order solver may not converge on (or reach within its cap); q̇₁ is
+                # gaze-optimal and safe, so the secondary tasks just sit this tick out.
                 self.stage2_skipped += 1
+                iters += self._stage2.iterations if self._stage2 else 0
+                what = exc if isinstance(exc, NoSolutionFound) else f"{type(exc).__name__}: {exc}"
+                status = f"fallback: stage 2: {what}; gaze-optimal stage-1 command"
                 qdot = qdot1
             if not np.all(np.isfinite(qdot)):
                 raise NoSolutionFound(self.solver, "non-finite solution")
         except Exception as exc:  # any solver fault (status, exception): send the safe command
-            return self._fallback(gaze.A, gaze.b, lb, ub, exc)
-        return ControlResult(np.clip(qdot, lb, ub), "solved", iters)
+            return self._fallback(gaze.A, gaze.b, lb, ub, exc, self._stage1.iterations)
+        return ControlResult(np.clip(qdot, lb, ub), status, iters)

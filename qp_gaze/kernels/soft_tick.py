@@ -252,7 +252,7 @@ def assemble_and_solve_osqp(q, r, rdot, t, dt, P, ki, kf, ws, solver, sol_x, inf
     if mask:
         return mask, 0, 0, 0, True
     (_, _, _, _, _, _, _, _, _, _, _, _, _, _, H, g, bounds, qdot, px, _) = views(ki, kf, ws)
-    flag = osqp_c.solve_tick(solver, H, g, bounds, px, px.shape[0])
+    flag = osqp_c.solve_tick(solver, sol_x.shape[0], H, g, bounds, px, px.shape[0])
     finite = True
     for i in range(qdot.shape[0]):
         v = sol_x[i]
@@ -451,8 +451,15 @@ class SoftTick:
                    solver: osqp_c.OsqpC) -> tuple[int, int, int, int, bool]:
         """Build and solve with OSQP's C API; returns (mask, OSQP's exit flag, its status_val,
         its iterations, whether its solution is finite); qdot ← the solution clipped into the
-        bounds."""
+        bounds.
+
+        Raises:
+            RuntimeError: ``solver`` is closed (its C memory is freed).
+        """
         bound, args = self._osqp
+        if solver.closed:
+            self._osqp = (None, ())
+            raise RuntimeError("solve_osqp: the OsqpC solver is closed")
         if bound is not solver:
             args = (self.P, self.ki, self.kf, self.ws, solver.solver, solver.x, solver.info)
             self._osqp = (solver, args)

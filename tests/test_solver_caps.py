@@ -1,0 +1,135 @@
+"""No solver call blocks the loop: every backend stops at its iteration cap, and a capped solve is
+a counted fallback whose status says so.
+
+``tests/data/proxsuite_blocking_states.npz`` holds the states (q, r, ṙ, t) of the first 168 ticks
+of the fast-path fixture's ``all_tasks`` run (tests/test_fast_paths.py). Replayed in order to one
+strict-priority proxsuite controller with proxsuite's caps as they were (4 000 outer × 1 500
+inner iterations), the stage-2 solves of ticks ``blocking`` (151, 152, 153, 159, 163, 167) ran
+6·10⁶ inner iterations each: 10–30 s per tick. The solver carries state from tick to tick
+(replaying from tick 100 on does not show it), so the whole sequence is replayed.
+
+The tests assert iteration counts and statuses, never wall time; the times are a benchmark:
+``python -m tests.test_solver_caps --bench`` prints the worst solve of each backend on these
+states, with today's caps and (``--before``) with the caps as they were.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qp_gaze.config import load_config
+from qp_gaze.controllers.backends import CAPPED
+from qp_gaze.loop import Loop
+from qp_gaze.system import build
+from tests.conftest import KINEMATIC, TASKS, make_system
+from tests.test_fast_paths import CASES, ROOT
+
+STATES = Path(__file__).resolve().parent / "data" / "proxsuite_blocking_states.npz"
+
+
+def _controller(solver: str, priority: str, overrides: tuple[str, ...] = ()):
+    path, case = CASES["all_tasks"]
+    cfg = load_config(ROOT / "tasks" / path, [*case, f"controller.qp.solver={solver}",
+                                              f"controller.qp.priority={priority}", *overrides])
+    return build(cfg, mode="qp", sim="kinematic").controller
+
+
+def _states():
+    with np.load(STATES) as f:
+        return {k: f[k] for k in f.files}
+
+
+def test_strict_proxsuite_on_the_blocking_states_stops_at_its_caps():
+    st = _states()
+    ctrl = _controller("proxsuite", "strict")
+    s = ctrl.settings
+    outer, inner = s.proxsuite_max_iter, s.proxsuite_max_iter_in
+    capped = []
+    for k in range(len(st["t"])):
+        q = st["q"][k].copy()
+        res = ctrl.step(q, st["r"][k], st["rdot"][k], float(st["t"][k]))
+        info = ctrl._stage2._qp.results.info
+        # every solve of every tick within proxsuite's caps: outer, and inner ≤ outer·(inner+1)
+        assert info.iter_ext <= outer and info.iter <= outer * (inner + 1), (k, info.iter)
+        assert res.iterations <= 2 * outer * (inner + 1)
+        # the command the loop gets: finite, inside the bounds its safety layer enforces
+        lb, ub = ctrl.velocity_bounds(q)
+        assert np.all(np.isfinite(res.qdot)) and np.all(res.qdot >= lb) and np.all(res.qdot <= ub)
+        if CAPPED in res.status:
+            capped.append(k)
+            assert res.status.startswith("fallback: stage 2: proxsuite found no solution: "
+                                         f"{CAPPED}"), res.status  # counted by the loop
+        else:
+            assert res.status == "solved", (k, res.status)
+    # the ticks that blocked are where it stops at its cap now (and only there, or nearby)
+    assert set(st["blocking"].tolist()) <= set(capped), capped
+    assert len(capped) <= 2 * len(st["blocking"]), capped
+
+
+VARIANTS = [("osqp", "soft"), ("daqp", "soft"), ("proxsuite", "soft"), ("boxqp", "soft"),
+            ("osqp", "strict"), ("daqp", "strict"), ("proxsuite", "strict")]
+
+
+@pytest.mark.parametrize(("solver", "priority"), VARIANTS, ids=[f"{s}-{p}" for s, p in VARIANTS])
+def test_every_backend_caps_its_iterations_and_the_loop_counts_it(solver, priority):
+    """A cap of one iteration (proxsuite: 1 × 1), every task, a target far to the side (bounds
+    active): solves stop at it, their status says so, the loop counts them (fallback_reasons)
+    and still sends finite commands inside the limits."""
+    s = make_system(TASKS / "joint_limits.yaml", [
+        *KINEMATIC, f"controller.qp.solver={solver}", f"controller.qp.priority={priority}",
+        "controller.qp.max_iter=1", "controller.qp.proxsuite_max_iter=1",
+        "controller.qp.proxsuite_max_iter_in=1", "tasks.nodding.mode=secondary",
+        "scenario.kind=static", "scenario.position_m=[0.5,1.5,2.2]"], "qp")  # far off: saturates
+    ctrl, results = s.controller, []
+    step = ctrl.step
+
+    def spy(*args):  # what the real controller returned to the loop
+        results.append(step(*args))
+        return results[-1]
+
+    ctrl.step = spy
+    loop = Loop(s)
+    for _ in range(40):
+        loop.tick()
+    # proxsuite: ≤ outer·(inner + 1) inner iterations a solve, two solves in strict priority;
+    # the others: max_iter is the budget of the tick (strict: both stages together)
+    cap = 2 * (2 if priority == "strict" else 1) if solver == "proxsuite" else 1
+    assert len(results) == 40 and max(r.iterations for r in results) <= cap
+    capped = {st: n for st, n in loop.stats.fallback_reasons.items() if CAPPED in st}
+    assert capped and sum(capped.values()) >= 5, loop.stats.fallback_reasons
+    q, qdot = np.asarray(loop.log.q), np.asarray(loop.log.qdot)
+    m = s.model
+    assert np.all(np.isfinite(qdot)) and np.all(np.abs(qdot) <= m.velocity_limit + 1e-12)
+    assert np.all(q >= m.lower - 1e-12) and np.all(q <= m.upper + 1e-12)
+
+
+def _bench(before: bool) -> None:
+    st = _states()
+    for solver, priority in (("proxsuite", "strict"), ("proxsuite", "soft"), ("osqp", "strict"),
+                             ("osqp", "soft"), ("daqp", "strict"), ("daqp", "soft"),
+                             ("boxqp", "soft")):
+        extra = ("controller.qp.max_iter=4000",) if before else ()
+        ctrl = _controller(solver, priority, extra)
+        if before and solver == "proxsuite":  # the caps before: max_iter outer, its 1 500 inner
+            for b in (ctrl._stage1, ctrl._stage2):
+                if b is not None:
+                    b._qp.settings.max_iter, b._qp.settings.max_iter_in = 4000, 1500
+        worst = (0.0, 0.0, -1, "")
+        for k in range(len(st["t"])):
+            w, c = time.perf_counter(), time.thread_time()
+            res = ctrl.step(st["q"][k].copy(), st["r"][k], st["rdot"][k], float(st["t"][k]))
+            w, c = time.perf_counter() - w, time.thread_time() - c
+            if k and c > worst[1]:
+                worst = (w, c, k, res.status)
+        print(f"{solver:9s} {priority:6s} worst tick {worst[2]:3d}: {worst[1] * 1e3:9.2f} ms CPU "
+              f"({worst[0] * 1e3:9.2f} ms wall) {worst[3][:90]}", flush=True)
+
+
+if __name__ == "__main__":
+    if "--bench" in sys.argv:
+        _bench("--before" in sys.argv)
