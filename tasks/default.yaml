@@ -22,9 +22,10 @@ controller:
                          # a capped solve is a counted fallback. 2000 keeps a strict OSQP tick
                          # under 5 ms here (≈ 1.8 µs an iteration); the compiled soft tick's
                          # OSQP costs ≈ 0.25 µs an iteration
-    proxsuite_max_iter: 30     # proxsuite: outer iterations per solve, of at most
-    proxsuite_max_iter_in: 20  # ... inner iterations each (its defaults, 10 000 × 1 500, let
-                               # one strict stage-2 solve run 6·10⁶ inner iterations: 10–30 s)
+    proxsuite_max_iter: 20     # proxsuite: outer iterations per solve (≤ 11 used here), of
+    proxsuite_max_iter_in: 10  # ... at most this many inner ones each (its defaults, 10 000 ×
+                               # 1 500, let a strict stage-2 solve run 6·10⁶ inner iterations:
+                               # 10–30 s; capped, ≤ 1.5 ms a tick here)
     polishing: false    # OSQP 1.1 prints a line per solve when polishing finds no active set
                          # (osqp/osqp#785); bounds are enforced by projection either way
     scaling: 0           # OSQP's Ruiz equilibration passes on the box-constrained QPs (soft;

@@ -7,6 +7,7 @@ output folder is never created.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -33,8 +34,13 @@ def _expectation(path: Path) -> tuple[str, str]:
     return key.strip(), message.strip()
 
 
-def test_there_are_at_least_thirty():
-    assert len(list(BAD.glob("*.yaml"))) >= 30
+def test_the_readme_states_how_many_there_are():
+    """The README's Safety section says how many malformed files are refused: that number is
+    the count of files here (add a file, update the README)."""
+    readme = (BAD.parents[1] / "README.md").read_text(encoding="utf-8")
+    stated = re.findall(r"\((\d+) malformed files in\s+`tests/bad_configs/`", readme)
+    assert len(stated) == 1, stated
+    assert int(stated[0]) == len(list(BAD.glob("*.yaml"))) >= 30
 
 
 @pytest.mark.parametrize("path", sorted(BAD.glob("*.yaml")), ids=lambda p: p.stem)

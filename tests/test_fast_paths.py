@@ -13,10 +13,14 @@ random targets, 15 ticks per case; qp_gaze.tasks.gaze), the q̇ were replayed ag
 states: in full for every variant but soft OSQP (the exact solvers' other ticks did not move
 beyond 1e-10; strict OSQP's warm starts carry a far tick's solution into the next ones), and on
 the far ticks only for soft OSQP, whose other ticks stay those of the numpy reference.
+
+``--record`` refuses a dirty work tree and stores the commit that recorded the fixture
+(``recorded_by``), which :func:`test_the_fixture_names_the_commit_that_recorded_it` reports.
 """
 
 from __future__ import annotations
 
+import subprocess
 import sys
 from pathlib import Path
 
@@ -45,10 +49,12 @@ CASES = {
 }
 LOOP_TICKS, RANDOM_TICKS = 150, 50
 # The solver settings the fixture was recorded with (since then OSQP's default scaling is 0;
-# test_osqp_without_scaling_is_as_accurate checks that change on its own).
-RECORDED_SETTINGS = ["controller.qp.scaling=10"]
-# proxsuite on strict priority's stage 2 takes 10–30 s per tick (in its C solve) once bounds are
-# active — a property of the reference too; it replays only the ticks before that.
+# test_osqp_without_scaling_is_as_accurate checks that change on its own; the default iteration
+# cap of a tick is 2000, which strict OSQP's stage 2 exceeded on two hostile ticks).
+RECORDED_SETTINGS = ["controller.qp.scaling=10", "controller.qp.max_iter=4000"]
+# proxsuite on strict priority's stage 2 took 10–30 s per tick (in its C solve) from tick 151 of
+# all_tasks with its own caps — a property of the reference too, so it was recorded on the ticks
+# before that; it is capped now (tests/test_solver_caps.py replays those ticks).
 TICKS = {"qp_strict_proxsuite": 110}
 VARIANTS = ["pinv", "placo"] + [f"qp_{p}_{s}" for p in ("soft", "strict")
                                  for s in ("osqp", "daqp", "proxsuite")]
@@ -119,8 +125,31 @@ def replay(case: str, variant: str, states: dict[str, np.ndarray],
     return np.array(out), status
 
 
+def recording_commit(repo: Path = ROOT) -> str:
+    """The commit the work tree is at, which is what records the fixture.
+
+    Raises:
+        SystemExit: the tree has changes (tracked or untracked, outside the fixture itself) —
+            the fixture would come from code no commit holds — or is not a git work tree.
+    """
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-C", str(repo), *args], check=True, capture_output=True,
+                              text=True).stdout
+
+    try:
+        dirty = [line for line in git("status", "--porcelain").splitlines()
+                 if not line[3:].endswith(FIXTURE.name)]
+        commit = git("rev-parse", "HEAD").strip()
+    except (OSError, subprocess.CalledProcessError) as exc:
+        raise SystemExit(f"--record needs a git work tree: {exc}") from None
+    if dirty:
+        raise SystemExit("--record refuses a dirty work tree (commit first, so that the fixture "
+                         "names the code that recorded it):\n" + "\n".join(dirty))
+    return commit
+
+
 def record(path: Path = FIXTURE) -> None:
-    data: dict[str, np.ndarray] = {}
+    data: dict[str, np.ndarray] = {"recorded_by": np.array(recording_commit())}
     for case in CASES:
         states = record_states(case)
         for k, v in states.items():
@@ -128,7 +157,7 @@ def record(path: Path = FIXTURE) -> None:
         for variant in VARIANTS:
             qdot, status = replay(case, variant, states)
             data[f"{case}/{variant}/qdot"] = qdot
-            data[f"{case}/{variant}/solved"] = np.array([s == "solved" for s in status])
+            data[f"{case}/{variant}/solved"] = _solved(status)
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(path, **data)
 
@@ -137,6 +166,13 @@ def record(path: Path = FIXTURE) -> None:
 def reference():
     with np.load(FIXTURE) as f:
         return dict(f)
+
+
+def _solved(status: list[str]) -> np.ndarray:
+    """Which ticks sent an optimum, as the fixture's ``solved`` flags count them: a failed
+    strict stage 2 ('fallback: stage 2: …', the gaze-optimal stage-1 command) was 'solved'
+    when the fixture was recorded."""
+    return np.array([s == "solved" or s.startswith("fallback: stage 2:") for s in status])
 
 
 def _states(reference, case):
@@ -153,8 +189,7 @@ def test_fast_tick_gives_the_reference_qdot(reference, case, variant):
     err = np.max(np.abs(qdot - ref), axis=1)
     assert np.max(err) <= TOL, (f"{case}/{variant}: tick {int(np.argmax(err))} differs by "
                                 f"{np.max(err):.3g}")
-    assert np.array_equal(np.array([s == "solved" for s in status]),
-                          reference[f"{case}/{recorded}/solved"])
+    assert np.array_equal(_solved(status), reference[f"{case}/{recorded}/solved"])
 
 
 def reference_problem(s, q, r, rdot, t):
@@ -198,7 +233,7 @@ def test_osqp_fast_tick_is_as_optimal_as_the_reference(reference, case, settings
     with the recorded settings, and with today's default (no equilibration)."""
     st = _states(reference, case)
     qdot, status = replay(case, "qp_soft_osqp", st, settings)
-    solved_fast = np.array([x == "solved" for x in status])
+    solved_fast = _solved(status)
     solved_ref = reference[f"{case}/qp_soft_osqp/solved"]
     # the closed loop solves exactly as recorded; on the hostile targets a solve that needed
     # thousands of iterations may now stop at max_iter (or now converge): at most two such
@@ -235,10 +270,39 @@ def test_the_recorded_runs_exercise_the_bounds(reference):
         np.sum(np.abs(nxt - s.model.lower[i]) < 1e-7) >= 10
 
 
+def test_the_fixture_names_the_commit_that_recorded_it(reference):
+    """--record stores the commit of a clean tree; this reports it (and that HEAD descends
+    from it)."""
+    if "recorded_by" not in reference:
+        pytest.xfail("the fixture predates commit stamping: re-record it on a clean tree "
+                     "(python -m tests.test_fast_paths --record)")
+    commit = str(reference["recorded_by"])
+    assert len(commit) == 40 and all(c in "0123456789abcdef" for c in commit), commit
+    ancestor = subprocess.run(["git", "-C", str(ROOT), "merge-base", "--is-ancestor", commit,
+                               "HEAD"], capture_output=True)
+    assert ancestor.returncode == 0, f"the fixture was recorded by {commit}, not in HEAD's history"
+    print(f"fast_paths_reference.npz was recorded by commit {commit}")
+
+
+def test_record_refuses_a_dirty_tree_and_names_the_commit(tmp_path):
+    def git(*args):
+        subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "a.py").write_text("x = 1\n")
+    git("add", "a.py")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "a")
+    commit = recording_commit(tmp_path)
+    assert len(commit) == 40
+    (tmp_path / "a.py").write_text("x = 2\n")  # a change no commit holds
+    with pytest.raises(SystemExit, match="dirty work tree"):
+        recording_commit(tmp_path)
+
+
 if __name__ == "__main__":
     if "--record" in sys.argv:
         record()
-        print(f"wrote {FIXTURE}")
+        print(f"wrote {FIXTURE} (recorded by {recording_commit()})")
 
 
 @pytest.mark.parametrize("case", sorted(CASES))

@@ -32,9 +32,10 @@ from tests.test_fast_paths import CASES, ROOT
 STATES = Path(__file__).resolve().parent / "data" / "proxsuite_blocking_states.npz"
 
 
-def _controller(solver: str, priority: str, overrides: tuple[str, ...] = ()):
-    path, case = CASES["all_tasks"]
-    cfg = load_config(ROOT / "tasks" / path, [*case, f"controller.qp.solver={solver}",
+def _controller(solver: str, priority: str, overrides: tuple[str, ...] = (),
+                case: str = "all_tasks"):
+    path, case_overrides = CASES[case]
+    cfg = load_config(ROOT / "tasks" / path, [*case_overrides, f"controller.qp.solver={solver}",
                                               f"controller.qp.priority={priority}", *overrides])
     return build(cfg, mode="qp", sim="kinematic").controller
 
@@ -68,7 +69,7 @@ def test_strict_proxsuite_on_the_blocking_states_stops_at_its_caps():
             assert res.status == "solved", (k, res.status)
     # the ticks that blocked are where it stops at its cap now (and only there, or nearby)
     assert set(st["blocking"].tolist()) <= set(capped), capped
-    assert len(capped) <= 2 * len(st["blocking"]), capped
+    assert len(capped) <= len(st["blocking"]) + 2, capped
 
 
 VARIANTS = [("osqp", "soft"), ("daqp", "soft"), ("proxsuite", "soft"), ("boxqp", "soft"),
@@ -109,25 +110,37 @@ def test_every_backend_caps_its_iterations_and_the_loop_counts_it(solver, priori
 
 
 def _bench(before: bool) -> None:
-    st = _states()
+    """The worst tick (CPU time, and wall time) of each backend over the fast-path fixture's two
+    recorded runs (their hostile ticks included); ``before``: with the caps as they were
+    (max_iter 4000; proxsuite 4000 outer × 1500 inner, on the blocking states only)."""
+    from tests.test_fast_paths import FIXTURE, _states as fixture_states
+
+    with np.load(FIXTURE) as f:
+        ref = dict(f)
     for solver, priority in (("proxsuite", "strict"), ("proxsuite", "soft"), ("osqp", "strict"),
                              ("osqp", "soft"), ("daqp", "strict"), ("daqp", "soft"),
                              ("boxqp", "soft")):
-        extra = ("controller.qp.max_iter=4000",) if before else ()
-        ctrl = _controller(solver, priority, extra)
-        if before and solver == "proxsuite":  # the caps before: max_iter outer, its 1 500 inner
-            for b in (ctrl._stage1, ctrl._stage2):
-                if b is not None:
-                    b._qp.settings.max_iter, b._qp.settings.max_iter_in = 4000, 1500
-        worst = (0.0, 0.0, -1, "")
-        for k in range(len(st["t"])):
-            w, c = time.perf_counter(), time.thread_time()
-            res = ctrl.step(st["q"][k].copy(), st["r"][k], st["rdot"][k], float(st["t"][k]))
-            w, c = time.perf_counter() - w, time.thread_time() - c
-            if k and c > worst[1]:
-                worst = (w, c, k, res.status)
-        print(f"{solver:9s} {priority:6s} worst tick {worst[2]:3d}: {worst[1] * 1e3:9.2f} ms CPU "
-              f"({worst[0] * 1e3:9.2f} ms wall) {worst[3][:90]}", flush=True)
+        worst = (0.0, 0.0, "", "")
+        for case in sorted(CASES):
+            st = fixture_states(ref, case)
+            if before and solver == "proxsuite" and priority == "strict":
+                if case != "all_tasks":
+                    continue
+                st = _states()  # a minute per blocking tick: those are enough
+            extra = ("controller.qp.max_iter=4000",) if before else ()
+            ctrl = _controller(solver, priority, extra, case)
+            if before and solver == "proxsuite":  # its caps before: max_iter outer, 1500 inner
+                for b in (ctrl._stage1, ctrl._stage2):
+                    if b is not None:
+                        b._qp.settings.max_iter, b._qp.settings.max_iter_in = 4000, 1500
+            for k in range(len(st["t"])):
+                w, c = time.perf_counter(), time.thread_time()
+                res = ctrl.step(st["q"][k].copy(), st["r"][k], st["rdot"][k], float(st["t"][k]))
+                w, c = time.perf_counter() - w, time.thread_time() - c
+                if k and c > worst[1]:
+                    worst = (w, c, f"{case} tick {k}", res.status)
+        print(f"{solver:9s} {priority:6s} worst {worst[1] * 1e3:9.2f} ms CPU ({worst[0] * 1e3:9.2f} "
+              f"ms wall), {worst[2]}: {worst[3][:80]}", flush=True)
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ import numpy as np
 import osqp
 import pytest
 
+from qp_gaze.controllers.backends import CAPPED
 from qp_gaze.errors import NoSolutionFound
 from qp_gaze.loop import Loop
 from tests.conftest import KINEMATIC, TASKS, make_system
@@ -36,14 +37,25 @@ def test_iteration_limit_one_falls_back_every_tick_and_stays_safe(priority):
     c = s.controller
     if priority == "soft":
         assert c.fallbacks > 250
-        assert all(st.startswith("fallback: osqp found no solution")
+        assert all(st.startswith(f"fallback: osqp found no solution: {CAPPED}")
                    for st in loop.log.status[1:])
     else:  # strict: a failed stage 2 sends the gaze-optimal stage-1 command instead
         assert c.fallbacks + c.stage2_skipped > 250 and c.stage2_skipped > 0
+        assert all(st.startswith("fallback") and CAPPED in st for st in loop.log.status[1:])
+    assert sum(loop.stats.fallback_reasons.values()) == loop.stats.fallbacks > 250
     _check_safe(loop)
-    # the damped-pseudoinverse fallback still tracks
+    # The damped-pseudoinverse fallback still tracks, to what the gaze law itself gives: with
+    # the target's feed-forward, the first-order law ẋ = ṙ + kp·(r − x) integrated at dt lags by
+    # e = dt·|r̈|/(2·kp) — here r̈ ≤ A·(2πf)² = 0.39 m/s², so ≤ 0.2 mm, at ≥ 1.0 m from the
+    # eye: ≤ 0.30 px through the narrow camera's fx (measured 0.16 px, the QP 0.18 px). (On
+    # the way there, while the tightened limit clips the fallback, it is 27 px off, where the
+    # QP redistributes to the other joints: 0.26 px.)
+    sc, dt, kp = s.cfg.scenario, s.controller.dt, s.tasks.gaze.kp
+    acc = max(sc.amplitude_m) * (2 * np.pi * sc.frequency_hz) ** 2
+    bound_px = s.cfg.robot.cameras["left_narrow"].fx * dt * acc / (2 * kp) / 1.0
+    assert bound_px < 0.35
     uv = loop.log.uv[-1][loop.log.cameras.index("left_narrow")]
-    assert np.hypot(uv[0] - 320, uv[1] - 240) < 50
+    assert np.hypot(uv[0] - 320, uv[1] - 240) < bound_px
 
 
 class _Flaky:
@@ -112,7 +124,8 @@ def test_compiled_osqp_fault_is_counted_logged_and_recovered_from(exc):
     statuses = loop.log.status
     assert all(st.startswith("fallback") for st in statuses[49:59])
     if exc is None:
-        assert statuses[49] == "fallback: osqp found no solution: max iter reached (n=9)"
+        assert statuses[49] == (f"fallback: osqp found no solution: {CAPPED} (2000 "
+                                "iterations, n=9)")
     else:
         assert type(exc).__name__ in statuses[49] and "holding" in statuses[49]
     assert all(st == "solved" for st in statuses[59:])
