@@ -19,10 +19,11 @@ Safe by construction, or not used:
   ``osqp_api_types.h``, a prefix of the library's struct — never past ``malloc_usable_size``
   of the library's allocation. Before use, :class:`Settings` is checked against the library:
   the same field names as its Python interface exposes (none missing, none unknown but the two
-  it does not expose), each reading the library's own default; then a solve with non-default
+  it does not expose), each reading the library's own default; then solves with non-default
   settings through both paths must give the same status, iterations and solution — a field
-  written at the wrong offset (two fields with equal defaults swapped) changes that solve or
-  leaves a NULL pointer, which the setup checks before making any view.
+  written at the wrong offset (two fields with equal defaults swapped) changes those solves or
+  leaves a NULL pointer, which the setup checks before making any view. Only the fields those
+  solves verify are ever written (:data:`WRITABLE`).
 - **Detection** (:func:`available`) catches every exception — a renamed attribute of the
   Python interface, a missing symbol — and says why; the controller then keeps osqp's Python
   interface, and the reason is logged once.
@@ -185,8 +186,8 @@ class OsqpC:
     """OSQP set up once for min ½xᵀPx + qᵀx, lb ≤ x ≤ ub (A = I), dense upper-triangular P.
 
     ``settings``: the keyword arguments of ``osqp.OSQP.setup`` (eps_abs, max_iter, ...), each a
-    field of ``OSQPSettings``; the others keep the library's defaults, as in osqp's Python
-    interface.
+    field of ``OSQPSettings`` whose offset the layout check verifies (:data:`WRITABLE`); the
+    others keep the library's defaults, as in osqp's Python interface.
 
     Raises:
         RuntimeError: the C path is not available here (``check``), or setup failed.
@@ -201,6 +202,10 @@ class OsqpC:
         unknown = sorted(set(settings) - set(_field_names()))
         if unknown:
             raise ValueError(f"not OSQP settings: {', '.join(unknown)}")
+        unchecked = sorted(set(settings) - WRITABLE)
+        if unchecked:
+            raise ValueError(f"OSQP settings whose offsets the layout check does not verify: "
+                             f"{', '.join(unchecked)} (allowed: {', '.join(sorted(WRITABLE))})")
         P = sp.csc_matrix(np.triu(np.ones((n, n))))
         A = sp.csc_matrix(np.eye(n))
         keep = []  # the arrays behind the CSC structs, alive until setup has copied them
@@ -316,41 +321,50 @@ def solve_tick(solver: int, n_solver: int, H: np.ndarray, g: np.ndarray, bounds:
     return flag
 
 
-# The cross-check solve's settings: as many non-default values as keep the solve well posed,
-# so that a field written at the wrong offset shows (verbose=False: allocate_solution's
-# neighbour, whose default is also 1).
-CHECK_SETTINGS = dict(eps_abs=1e-7, eps_rel=1e-9, max_iter=3000, polishing=False, verbose=False,
-                      scaling=3, sigma=2e-6, alpha=1.5, check_termination=5,
-                      adaptive_rho_interval=25, warm_starting=True)
+# The cross-check solves' settings. Only fields set here are ever written (OsqpC refuses
+# others): every other field keeps the default the library wrote into its own struct, so what
+# must be right is the offset of each field written, and each of these solves makes a field
+# written at the wrong offset show — in the status, the iteration count or the solution
+# (eps_abs vs eps_rel through a problem scaled by 1e3; verbose=False next to allocate_solution,
+# whose default is also 1, through a NULL solution; max_iter through a cap that binds).
+CHECK_SETTINGS = (
+    dict(eps_abs=1e-4, eps_rel=1e-12, max_iter=4000, polishing=True, scaling=3,
+         warm_starting=False, verbose=False, sigma=2e-6, alpha=1.5, check_termination=5,
+         adaptive_rho_interval=25),
+    dict(eps_abs=1e-12, eps_rel=1e-12, max_iter=7, polishing=False, scaling=0,
+         warm_starting=True, verbose=False, check_termination=1),
+)
+WRITABLE = frozenset().union(*CHECK_SETTINGS)  # the fields OsqpC may write
 
 
 def _check_info_layout() -> str:
-    """'' if a solve through our settings and info layouts agrees with the Python interface's
+    """'' if solves through our settings and info layouts agree with the Python interface's
     (status, iterations, solution) on a problem whose settings are far from the defaults."""
     rng = np.random.default_rng(0)
     n = 5
     A = rng.normal(size=(3, n))
-    H = A.T @ A + 1e-3 * np.eye(n)
-    g = rng.normal(size=n)
+    H = 1e3 * (A.T @ A + 1e-3 * np.eye(n))
+    g = 1e3 * rng.normal(size=n)
     bounds = np.array([-0.1 * np.ones(n), 0.1 * np.ones(n)])
-    c = OsqpC(n, check=False, **CHECK_SETTINGS)
-    try:
-        px = np.empty(n * (n + 1) // 2)
-        flag = solve_tick(c.solver, c.n, H, g, bounds, px, len(px))
-        if flag != 0:
-            return f"osqp_solve failed on the layout check (flag {flag})"
-        py = osqp.OSQP()
-        py.setup(P=sp.csc_matrix(np.triu(H)), q=g, A=sp.csc_matrix(np.eye(n)), l=bounds[0],
-                 u=bounds[1], **CHECK_SETTINGS)
-        res = py.solve(raise_error=False)
-        if (c.status_val, c.iterations) != (res.info.status_val, res.info.iter) or \
-                not np.max(np.abs(c.x - res.x)) <= 1e-12:
-            return (f"a solve through our layouts gives status {c.status_val}, iter "
-                    f"{c.iterations}; osqp's Python interface: {res.info.status_val}, "
-                    f"{res.info.iter}")
-        return ""
-    finally:
-        c.close()
+    for kw in CHECK_SETTINGS:
+        c = OsqpC(n, check=False, **kw)
+        try:
+            px = np.empty(n * (n + 1) // 2)
+            flag = solve_tick(c.solver, c.n, H, g, bounds, px, len(px))
+            if flag != 0:
+                return f"osqp_solve failed on the layout check (flag {flag})"
+            py = osqp.OSQP()
+            py.setup(P=sp.csc_matrix(np.triu(H)), q=g, A=sp.csc_matrix(np.eye(n)),
+                     l=bounds[0], u=bounds[1], **kw)
+            res = py.solve(raise_error=False)
+            if (c.status_val, c.iterations) != (res.info.status_val, res.info.iter) or \
+                    not np.max(np.abs(c.x - res.x)) <= 1e-12:
+                return (f"a solve through our layouts gives status {c.status_val}, iter "
+                        f"{c.iterations}; osqp's Python interface: {res.info.status_val}, "
+                        f"{res.info.iter} (settings {kw})")
+        finally:
+            c.close()
+    return ""
 
 
 def detect() -> tuple[bool, str]:
