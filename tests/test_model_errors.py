@@ -35,12 +35,72 @@ def test_no_errors_means_the_sim_matches_the_model():
     assert np.all(s.sim.joint_offset == 0)
 
 
-def test_errors_move_the_cameras_by_the_stated_amount():
-    s = build(load_config(TASKS / "default.yaml", ERRS))
+def _worst_case(system, link_m: float, joint_rad: float, mount_rad: float) -> tuple[float, float]:
+    """The largest camera position [m] and rotation [rad] errors the perturbation sizes allow,
+    to first order, from the nominal MuJoCo head at q0 — the largest over the cameras of:
+
+    position ≤ Σ_bodies √3·link (each body on the camera's chain shifted by ≤ link per axis of
+               its parent, carrying everything after it) + Σ_hinges joint·‖p_cam − anchor‖
+               (a zero error turns the rest of the chain about the joint's axis); a mount
+               rotation does not move the camera;
+    rotation ≤ Σ_hinges joint + √3·mount (the mount's three rotations of ≤ mount about x, y, z);
+               body shifts do not rotate anything.
+
+    Products of the errors (≈ 1e-4 of the terms) are covered by a 2 % margin."""
+    import mujoco
+
+    sim = system.sim
+    sim.reset(system.q0[: system.model.n_joints])
+    M, D = sim.model, sim.data
+    mujoco.mj_forward(M, D)
+    dp = da = 0.0
+    for cam in system.model.cameras:
+        c = mujoco.mj_name2id(M, mujoco.mjtObj.mjOBJ_CAMERA, cam)
+        bodies, b = [], int(M.cam_bodyid[c])
+        while b > 0:
+            bodies.append(b)
+            b = int(M.body_parentid[b])
+        joints = [j for b in bodies for j in range(M.body_jntadr[b],
+                                                   M.body_jntadr[b] + M.body_jntnum[b])]
+        assert all(M.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE for j in joints)
+        arms = sum(float(np.linalg.norm(D.cam_xpos[c] - D.xanchor[j])) for j in joints)
+        dp = max(dp, len(bodies) * np.sqrt(3) * link_m + joint_rad * arms)
+        da = max(da, len(joints) * joint_rad + np.sqrt(3) * mount_rad)
+    return 1.02 * dp, 1.02 * da
+
+
+SIZES = {"link_offset_mm": 3e-3, "joint_offset_deg": np.deg2rad(1), "camera_mount_deg":
+         np.deg2rad(1)}  # what ERRS sets, in m and rad
+
+
+@pytest.mark.parametrize("only", [None, *SIZES], ids=["all", *SIZES])
+def test_errors_move_the_cameras_within_what_their_sizes_allow(only):
+    """±3 mm per body, ±1° per joint zero and per mount axis (ERRS): the cameras' errors are
+    within the first-order worst case of those sizes (8 bodies and 6 hinges from the world to
+    each camera: ≤ 61 mm and ≤ 7.9°, the old test allowed 80 mm and 15°; measured 11 mm and 2.1°
+    for seed 7), each error kind
+    moves only what it can (a mount turns, a body shift translates), and none is nil."""
+    errs = [e for e in ERRS if only is None or not e.startswith("model_errors.") or only in e
+            or "seed" in e]
+    s = build(load_config(TASKS / "default.yaml", errs))
     dp, da = _camera_gap(s)
-    # 8 bodies between the world and a camera, each up to 3 mm per axis; joints and mounts ±1°
-    assert 1e-3 < dp < 0.08
-    assert np.deg2rad(0.2) < da < np.deg2rad(15)
+    size = {k: (v if only in (None, k) else 0.0) for k, v in SIZES.items()}
+    bound_p, bound_a = _worst_case(build(load_config(TASKS / "default.yaml", ["sim.kind=mujoco"])),
+                                   size["link_offset_mm"], size["joint_offset_deg"],
+                                   size["camera_mount_deg"])
+    assert dp <= bound_p and da <= bound_a, (dp, bound_p, np.rad2deg([da, bound_a]))
+    if only == "camera_mount_deg":
+        assert dp < 1e-9 and da > np.deg2rad(0.2)
+    elif only == "link_offset_mm":
+        assert da < 1e-9 and dp > 1e-3
+    else:
+        assert dp > 1e-3 and da > np.deg2rad(0.2)
+    if only is None:
+        assert bound_p < 0.062 and bound_a < np.deg2rad(7.9)  # the figures in the docstring
+
+
+def test_errors_leave_the_controllers_model_alone():
+    s = build(load_config(TASKS / "default.yaml", ERRS))
     assert np.all(np.abs(s.sim.joint_offset) <= np.deg2rad(1) + 1e-12)
     assert np.any(s.sim.joint_offset != 0)
     # the controller's model is untouched: the same as without errors
@@ -101,3 +161,28 @@ def test_uncalibrated_eye_pans_at_range_stay_within_the_parallax(seed):
         err = res.summary["pixel_error"][cam]
         assert err["not_in_image_ticks"] == 0
         assert err["max_px"] <= FAR_AT_RANGE_PX[seed], (cam, err)
+
+
+def test_each_perturbation_is_within_its_stated_size_and_uses_it():
+    """Element by element, against the nominal MuJoCo model: every body moved by ≤ 3 mm per
+    axis, every joint zero by ≤ 1°, every camera turned in its mount by ≤ √3·1° (three turns
+    of ≤ 1°; first order); and the largest of each close to its size (so that an error drawn
+    too large, or not at all, shows)."""
+    import mujoco
+
+    nominal = build(load_config(TASKS / "default.yaml", ["sim.kind=mujoco"])).sim.model
+    s = build(load_config(TASKS / "default.yaml", ERRS))
+    m = s.sim.model
+    robot = [b for b in range(1, m.nbody) if m.body_mocapid[b] < 0]
+    shift = np.abs(m.body_pos[robot] - nominal.body_pos[robot])
+    assert np.max(shift) <= 3e-3 + 1e-12 and np.max(shift) > 0.9 * 3e-3, np.max(shift)
+    off = np.abs(s.sim.joint_offset)
+    assert np.max(off) <= np.deg2rad(1) + 1e-12 and np.max(off) > 0.5 * np.deg2rad(1)
+    turns = []
+    for c in range(m.ncam):
+        dq = np.zeros(4)
+        mujoco.mju_negQuat(dq, nominal.cam_quat[c])
+        rel = np.zeros(4)
+        mujoco.mju_mulQuat(rel, dq, m.cam_quat[c])
+        turns.append(2 * np.arccos(min(1.0, abs(rel[0]))))
+    assert max(turns) <= np.sqrt(3) * np.deg2rad(1) * 1.001 and min(turns) > np.deg2rad(0.2)
