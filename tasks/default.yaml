@@ -18,10 +18,11 @@ controller:
     damping: 1.0e-6      # λ on ‖q̇‖²_W
     eps_abs: 1.0e-7
     eps_rel: 0.0
-    max_iter: 2000       # iteration cap of one tick (OSQP, DAQP, boxqp; strict: both stages);
-                         # a capped solve is a counted fallback. 2000 keeps a strict OSQP tick
-                         # under 5 ms here (≈ 1.8 µs an iteration); the compiled soft tick's
-                         # OSQP costs ≈ 0.25 µs an iteration
+    max_iter: 4000       # iteration cap of one tick (OSQP, DAQP, boxqp; strict: both stages);
+                         # a capped solve is a counted fallback. The compiled soft tick's OSQP
+                         # costs ≈ 0.25 µs an iteration (≤ 1 ms capped); strict priority's
+                         # ≈ 1.8 µs (≤ 7 ms capped: 2000 would keep it under 5 ms, but OSQP
+                         # then gives up on 1 % of hostile ticks, soft and strict)
     proxsuite_max_iter: 20     # proxsuite: outer iterations per solve (≤ 11 used here), of
     proxsuite_max_iter_in: 10  # ... at most this many inner ones each (its defaults, 10 000 ×
                                # 1 500, let a strict stage-2 solve run 6·10⁶ inner iterations:

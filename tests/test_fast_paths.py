@@ -49,8 +49,8 @@ CASES = {
 }
 LOOP_TICKS, RANDOM_TICKS = 150, 50
 # The solver settings the fixture was recorded with (since then OSQP's default scaling is 0;
-# test_osqp_without_scaling_is_as_accurate checks that change on its own; the default iteration
-# cap of a tick is 2000, which strict OSQP's stage 2 exceeded on two hostile ticks).
+# test_osqp_without_scaling_is_as_accurate checks that change on its own; max_iter, now one
+# tick's budget — strict priority's stages share it —, was each solve's).
 RECORDED_SETTINGS = ["controller.qp.scaling=10", "controller.qp.max_iter=4000"]
 # proxsuite on strict priority's stage 2 took 10–30 s per tick (in its C solve) from tick 151 of
 # all_tasks with its own caps — a property of the reference too, so it was recorded on the ticks

@@ -113,7 +113,8 @@ def _bench(before: bool) -> None:
     """The worst tick (CPU time, and wall time) of each backend over the fast-path fixture's two
     recorded runs (their hostile ticks included); ``before``: with the caps as they were
     (max_iter 4000; proxsuite 4000 outer × 1500 inner, on the blocking states only)."""
-    from tests.test_fast_paths import FIXTURE, _states as fixture_states
+    from tests.test_fast_paths import FIXTURE
+    from tests.test_fast_paths import _states as fixture_states
 
     with np.load(FIXTURE) as f:
         ref = dict(f)
@@ -139,8 +140,8 @@ def _bench(before: bool) -> None:
                 w, c = time.perf_counter() - w, time.thread_time() - c
                 if k and c > worst[1]:
                     worst = (w, c, f"{case} tick {k}", res.status)
-        print(f"{solver:9s} {priority:6s} worst {worst[1] * 1e3:9.2f} ms CPU ({worst[0] * 1e3:9.2f} "
-              f"ms wall), {worst[2]}: {worst[3][:80]}", flush=True)
+        print(f"{solver:9s} {priority:6s} worst {worst[1] * 1e3:9.2f} ms CPU "
+              f"({worst[0] * 1e3:9.2f} ms wall), {worst[2]}: {worst[3][:80]}", flush=True)
 
 
 if __name__ == "__main__":

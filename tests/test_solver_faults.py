@@ -124,7 +124,7 @@ def test_compiled_osqp_fault_is_counted_logged_and_recovered_from(exc):
     statuses = loop.log.status
     assert all(st.startswith("fallback") for st in statuses[49:59])
     if exc is None:
-        assert statuses[49] == (f"fallback: osqp found no solution: {CAPPED} (2000 "
+        assert statuses[49] == (f"fallback: osqp found no solution: {CAPPED} (4000 "
                                 "iterations, n=9)")
     else:
         assert type(exc).__name__ in statuses[49] and "holding" in statuses[49]

@@ -149,6 +149,12 @@ class OsqpBackend(QpBackend):
         return np.array(res.x)
 
 
+# DAQP's exit flags of failed solves (-4: its iteration limit, a capped solve)
+_DAQP_ITERLIMIT = -4
+_DAQP_FLAGS = {-1: "infeasible", -2: "cycling", -3: "unbounded", -5: "non-convex",
+               -6: "overdetermined initial active set"}
+
+
 class DaqpBackend(QpBackend):
     name = "daqp"
     _INF = 1e30  # DAQP's infinity
@@ -163,9 +169,6 @@ class DaqpBackend(QpBackend):
         self._bl = np.full(n + m, -self._INF)
         self._C = np.zeros((m, n))
 
-    _FLAGS = {-1: "infeasible", -2: "cycling", -3: "unbounded", -5: "non-convex",
-              -6: "overdetermined initial active set"}
-    ITERLIMIT = -4  # DAQP's exit flag of a solve stopped by its iteration limit
 
     def solve(self, H, g, lb, ub, C=None, cl=None, cu=None, max_iter=None):
         n = self.n
@@ -183,10 +186,10 @@ class DaqpBackend(QpBackend):
             primal_tol=self.settings.eps_abs, iter_limit=cap,
         )
         self.iterations = int(info["iterations"])
-        if flag == self.ITERLIMIT:
+        if flag == _DAQP_ITERLIMIT:
             raise capped(self.name, f"{cap} iterations")
         if flag != 1:
-            raise NoSolutionFound(self.name, f"exit flag {flag} ({self._FLAGS.get(flag, '?')})")
+            raise NoSolutionFound(self.name, f"exit flag {flag} ({_DAQP_FLAGS.get(flag, '?')})")
         return np.asarray(x)
 
 

@@ -38,7 +38,13 @@ import time
 
 import numpy as np
 
-from qp_gaze.controllers.backends import BACKENDS, CAPPED, SolverSettings, osqp_settings
+from qp_gaze.controllers.backends import (
+    BACKENDS,
+    CAPPED,
+    SolverSettings,
+    capped,
+    osqp_settings,
+)
 from qp_gaze.controllers.base import Controller, ControlResult, all_finite, clip_into_new
 from qp_gaze.controllers.pinv import weighted_pinv
 from qp_gaze.errors import NoSolutionFound
@@ -161,7 +167,6 @@ class QpController(Controller):
             return gaze.b, exact, 0
         H, g = _normal_equations([gaze], self.model.nq)
         qdot1 = self._stage1.solve(H + STAGE1_REGULARISATION * self._reg, g, lb, ub)
-        # (the cap of stage 1 is the tick's whole budget; stage 2 gets what it leaves)
         # Clip so that stage 2 is exactly feasible (q̇₁ itself is a solution of it).
         qdot1 = np.clip(qdot1, lb, ub)
         return gaze.A @ qdot1, qdot1, self._stage1.iterations
@@ -286,9 +291,9 @@ class QpController(Controller):
             if not all_finite(qdot):
                 raise NoSolutionFound(self.solver, "non-finite solution")
         except Exception as exc:  # any solver fault (status, exception): the safe command
-            capped_at = (self.settings.max_iter if self.solver == "boxqp" else
-                         self._stage1.iterations)
-            return self._fallback(gaze.A, gaze.b, lb, ub, exc, capped_at)
+            ran = (self.settings.max_iter if self.solver == "boxqp" and CAPPED in str(exc) else
+                   0 if self.solver == "boxqp" else self._stage1.iterations)
+            return self._fallback(gaze.A, gaze.b, lb, ub, exc, ran)
         return ControlResult(clip_into_new(qdot, lb, ub), "solved", iters)
 
     def _fallback(self, J: np.ndarray, b: np.ndarray, lb: np.ndarray, ub: np.ndarray,
@@ -317,15 +322,17 @@ class QpController(Controller):
         try:
             d, qdot1, iters = self._gaze_optimum(gaze, lb, ub)
             try:
-                qdot = self._secondary_in_nullspace(gaze.A, d, secondary, lb, ub,
-                                                    self.settings.max_iter - iters)
+                left = self.settings.max_iter - iters  # of the tick's budget (not proxsuite's)
+                if left < 1 and self._stage2 is not None and self.solver != "proxsuite":
+                    raise capped(self.solver, f"stage 1 used the tick's {iters} iterations")
+                qdot = self._secondary_in_nullspace(gaze.A, d, secondary, lb, ub, left)
                 iters += self._stage2.iterations if self._stage2 else 0
             except Exception as exc:
                 # When bounds pin the gaze optimum, stage 2's feasible set is a thin face that
                 # a first-order solver may not converge on (or reach within its cap); q̇₁ is
                 # gaze-optimal and safe, so the secondary tasks just sit this tick out.
                 self.stage2_skipped += 1
-                iters += self._stage2.iterations if self._stage2 else 0
+                iters += self._stage2.iterations if self._stage2 and left >= 1 else 0
                 what = exc if isinstance(exc, NoSolutionFound) else f"{type(exc).__name__}: {exc}"
                 status = f"fallback: stage 2: {what}; gaze-optimal stage-1 command"
                 qdot = qdot1

@@ -109,7 +109,7 @@ try:
     update_vec = _fn("osqp_update_data_vec", _I, _P, _P, _P, _P)
     update_mat = _fn("osqp_update_data_mat", _I, _P, _P, _P, _I, _P, _P, _I)
     solve = _fn("osqp_solve", _I, _P)
-except Exception as exc:  # noqa: BLE001 - another osqp build, whatever the error: keep pybind
+except Exception as exc:
     _LOAD_ERROR = f"OSQP's C API is not reachable: {type(exc).__name__}: {exc}"
 
 try:
@@ -371,7 +371,7 @@ def detect() -> tuple[bool, str]:
     """(True, '') if the C path can be used here; else (False, why). Never raises."""
     try:
         why = _LOAD_ERROR or _check_build() or _check_settings_layout() or _check_info_layout()
-    except Exception as exc:  # noqa: BLE001 - any surprise in detection means: do not use it
+    except Exception as exc:
         why = f"detection failed: {type(exc).__name__}: {exc}"
     return not why, why
 
