@@ -343,7 +343,10 @@ def test_bounds_task_blocks_joints_hard(mode, extra):
         q = s.model.random_configuration(rng, margin=0.2)
         r = np.array([1.0, 0.0, 1.6]) + rng.normal(0, 0.5, 3)
         res = s.controller.step(q, r, np.zeros(3), 0.0)
-        assert res.ok, res.status
+        # strict priority: on one of these states stage 2 stops at its iteration cap (it did
+        # before the caps were counted, silently); the gaze-optimal stage-1 command it sends
+        # keeps the bounds too
+        assert res.ok or res.status.startswith("fallback: stage 2: "), res.status
         for j in ("neck_roll", "neck_yaw"):
             assert res.qdot[s.model.index(j)] == pytest.approx(0.0, abs=1e-7)
         assert np.max(np.abs(res.qdot)) > 1e-3  # the other joints still work
