@@ -321,22 +321,24 @@ class StereoPixels(_Strict):
     right_px: Pixel
 
 
-_ACTIONS = ("look_at_point_m", "look_at_pixel", "look_at_stereo_pixels", "track", "block",
-            "release")
+_ACTIONS = ("look_at_point_m", "look_at_pixel", "look_at_stereo_pixels", "track", "stabilise",
+            "block", "release")
 
 
 class GazeCommand(_Strict):
     """One timed command of ``scenario.commands`` (at ``t_s``), exactly one action:
     ``look_at_point_m`` (a world point), ``look_at_pixel``, ``look_at_stereo_pixels`` (each
     turned into a world point when the command runs, with the head's pose then), ``track: true``
-    (follow the perceived target again), ``block`` / ``release`` (joints, or ``eyes`` /
-    ``neck`` for the robot's ``eye_joints`` / the others; ``release: [all]``)."""
+    (follow the perceived target again), ``stabilise: true`` (hold the point fixated now from
+    the IMU alone, :mod:`qp_gaze.perception.stabiliser`), ``block`` / ``release`` (joints, or
+    ``eyes`` / ``neck`` for the robot's ``eye_joints`` / the others; ``release: [all]``)."""
 
     t_s: NonNegFloat
     look_at_point_m: Vec3 | None = None
     look_at_pixel: PixelTarget | None = None
     look_at_stereo_pixels: StereoPixels | None = None
     track: Literal[True] | None = None
+    stabilise: Literal[True] | None = None
     block: list[str] | None = None
     release: list[str] | None = None
 
@@ -495,17 +497,20 @@ class BaseMotionConfig(_Strict):
     kind: Literal["fixed", "sinusoids", "walking"]
     axes: dict[Literal["x", "y", "z", "yaw", "pitch", "roll"], BaseAxisConfig]
     walking: WalkingConfig
+    compensate_acceleration: bool
 
 
 class ImuConfig(_Strict):
     """The IMU on the head's base (MuJoCo gyro, accelerometer, orientation and the base's
-    linear velocity): white noise σ per reading, a constant gyro bias, a latency."""
+    linear velocity): white noise σ per reading, a constant gyro bias, a latency (with
+    ``compensate_latency`` the loop extrapolates the twist over it)."""
 
     gyro_noise_rad_s: Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)]
     gyro_bias_rad_s: Vec3
     accel_noise_m_s2: Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)]
     velocity_noise_m_s: Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)]
     latency_s: Annotated[float, Field(ge=0, le=0.5, allow_inf_nan=False)]
+    compensate_latency: bool
 
 
 class SimConfig(_Strict):

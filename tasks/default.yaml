@@ -130,6 +130,8 @@ base_motion:             # the head's base (MuJoCo sim only): fixed | sinusoids 
     bob_m: 0.02
     yaw_rad: 0.05
     roll_rad: 0.02
+  compensate_acceleration: true  # the servos cancel the base's linear acceleration as they
+                         #   cancel gravity (from the specific force; qp_gaze/sim/base_motion.py)
 
 imu:                     # on the base, at its origin, axes of the base frame
   gyro_noise_rad_s: 0.0  # white noise σ per reading
@@ -137,6 +139,8 @@ imu:                     # on the base, at its origin, axes of the base frame
   accel_noise_m_s2: 0.0
   velocity_noise_m_s: 0.0  # the base's linear velocity (the robot's state estimate)
   latency_s: 0.0         # every reading is this old
+  compensate_latency: false  # the loop extrapolates the twist over latency_s (from the last
+                         #   two readings; amplifies the noise by latency/tick)
 
 sim:
   kind: kinematic        # kinematic | mujoco
