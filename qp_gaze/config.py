@@ -425,6 +425,8 @@ class PerceptionConfig(_Strict):
     predict_s: NonNegFloat  # then extrapolate with the filter's ṙ this long, then rest
     foveal: bool  # also find the target in the narrow images; once both see it, triangulate
     # with the narrow pair (not in the paper: qp_gaze.perception.pipeline)
+    foveal_max_depth_m: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)]  # … while
+    # the narrow rays meet ahead within this depth [m]; beyond, the wide pair
 
 
 class SaccadesConfig(_Strict):

@@ -110,6 +110,7 @@ perception:             # how the controller learns r, ṙ
   predict_s: 0.5         # then extrapolate this long, then return to rest
   foveal: false          # also find the target in the narrow images and, once both see it,
                          # triangulate with them (not in the paper; README: foveal perception)
+  foveal_max_depth_m: 10.0   # … while their rays meet within this depth [m]; beyond: wide
 
 model_errors:            # perturb the simulated head (MuJoCo) vs the controller's model
   link_offset_mm: 0.0

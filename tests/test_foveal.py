@@ -82,3 +82,18 @@ def test_rendered_foveal_perception_segments_the_narrow_images():
     obs = res.system.perception.last_observation
     assert obs.foveal and np.all(np.isfinite(obs.narrow_uv))
     assert _worst_narrow_px(res.summary) < 0.5
+
+
+def test_beyond_its_max_depth_the_narrow_pair_hands_back_to_the_wide_one():
+    """Head 47 of the combined-error study (links ±3 mm, zeros ±1°, mounts ±1°; the distance
+    sweep as in `qp-gaze compare`): the narrow pair sees the target 4 m away at 20–40 m, and a
+    loop through that depth wound up — the eyes 20° off, 239 px. Beyond foveal_max_depth_m the
+    wide pair keeps the estimate: 38 px, the wide pair's own figure for this head."""
+    res = run_experiment(TASKS / "distance_sweep.yaml", [
+        "sim.kind=mujoco", "perception.mode=projected", "perception.foveal=true",
+        "perception.pixel_noise_px=0.0", "scenario.dwell_s=1.5", "run.duration_s=7.5",
+        "run.settle_s=1.0", "model_errors.link_offset_mm=3", "model_errors.joint_offset_deg=1",
+        "model_errors.camera_mount_deg=1", "model_errors.seed=47"], mode="qp")
+    obs = res.system.perception.last_observation
+    assert not obs.foveal and np.all(np.isfinite(obs.narrow_uv))  # seen, not used
+    assert _worst_narrow_px(res.summary) < 60.0

@@ -43,15 +43,20 @@ wide one and corrects that parallax with the wide pair's depth, so an eye-pan ze
 (a vergence error: inverse depth off by Δ/B) leaves it f_n·(h/B)·|Δ| off (10.9 px for
 |Δ| = 1.74°), and a mount error between a narrow camera and its wide one is invisible to any
 loop through the wide images. With ``foveal``, step 1 also finds the target in both narrow
-cameras (projected or rendered, as the wide ones) and, once both see it, step 2 triangulates
-the narrow pair instead of the wide one. The point then lies on both narrow rays as the model
+cameras (projected or rendered, as the wide ones) and, once both see it and their rays meet
+ahead within ``foveal_max_depth_m``, step 2 triangulates the narrow pair instead of the wide
+one. The point then lies on both narrow rays as the model
 places them, so aiming the model's optical axes at it turns each real narrow camera onto its
 own measured ray: the target lands in the narrow images' centres whatever the depth error —
 what remains is the narrow pair's own vertical disparity (two narrow cameras tilted against
 each other, which the shared eye tilt cannot serve both ways). The wide pair finds the target
 and drives the saccades onto it; the narrow pair takes over within their 22° (a switch is a
-filter restart when the two disagree by more than ``jump_deg``). Costs two more projections, or
-two more renders (≈ 9 ms each here), per frame.
+filter restart when the two disagree by more than ``jump_deg``). Beyond
+``foveal_max_depth_m`` (10 m) the wide pair stays in charge: the narrow pair's depth there is
+what its model errors make of it (a target 4 m away seen at 20–40 m), and a loop through it
+wound up on a head with mount errors (the eyes 20° off, the target lost: 239 px) — gated,
+that head keeps the wide pair's 38 px. Costs two more projections, or two more renders
+(≈ 9 ms each here), per frame.
 
 ``truth`` skips all of it: r, ṙ are the scenario's (status ``"truth"``).
 
@@ -89,6 +94,7 @@ from qp_gaze.perception.filter import TargetFilter, kalman_predict, kalman_updat
 from qp_gaze.perception.segment import Blob, segment_tracked
 from qp_gaze.perception.triangulate import (
     FAR,
+    MEET,
     NONE,
     OUT_SIZE,
     depth_consistent,
@@ -346,6 +352,7 @@ class Perception:
         seed: int = 0,
         jump_deg: float = 180.0,
         foveal: bool = False,
+        foveal_max_depth_m: float = 10.0,
     ) -> None:
         self.mode: Mode = mode
         self.model = model
@@ -371,6 +378,7 @@ class Perception:
         self.intrinsics: tuple[PinholeCamera, ...] = tuple(model.cameras[c] for c in self.cameras)
         # foveal: the narrow pair too, triangulated once both see the target (module docstring)
         self.foveal = bool(foveal) and mode != "truth"
+        self.foveal_max_depth_m = float(foveal_max_depth_m)
         self.narrow: tuple[str, ...] = (tuple(e.narrow for e in model.eyes) if self.foveal
                                         else ())
         # the cameras' poses in the controller's model: the compiled chain with the camera
@@ -409,6 +417,7 @@ class Perception:
             hsv_low=cfg.hsv_low, hsv_high=cfg.hsv_high, min_blob_px=cfg.min_blob_px,
             pixel_noise_px=cfg.pixel_noise_px, hold_s=cfg.hold_s, predict_s=cfg.predict_s,
             seed=seed, jump_deg=cfg.jump_deg, foveal=cfg.foveal,
+            foveal_max_depth_m=cfg.foveal_max_depth_m,
         )
 
     @staticmethod
@@ -517,6 +526,11 @@ class Perception:
                 poses_to_world(chain.pose, self._fov_idx, *sim.base_pose())
         # foveal: the narrow pair's point once both narrow cameras see the target
         fov = self.foveal and bool(np.isfinite(uv_n).all())
+        if fov:  # … and meet ahead within foveal_max_depth_m (the module docstring)
+            kn = triangulate_rays(chain.pose, self._fov_idx[0], self._fov_idx[1],
+                                  self._k_fov[0, :4], self._k_fov[1, :4], uv_n[0, 0],
+                                  uv_n[0, 1], uv_n[1, 0], uv_n[1, 1], f.pixel_sigma_px, out)
+            fov = kn == MEET and out[15] <= self.foveal_max_depth_m
         idx, k, uv_t = (self._fov_idx, self._k_fov, uv_n) if fov else (self._cam_idx, self._k,
                                                                         uv)
 
