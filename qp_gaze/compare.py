@@ -427,7 +427,8 @@ class Compare:
                 "scenario.dwell_s=1.5", "run.duration_s=7.5", "run.settle_s=1.0"]
         if self.quick:
             base += ["scenario.dwell_s=1.2", "run.duration_s=6.0"]
-        sources = {"wide stereo (projected)": [], "true position": ["perception.mode=truth"]}
+        sources = {"wide stereo (projected)": [], "true position": ["perception.mode=truth"],
+                   "foveal (projected)": ["perception.foveal=true"]}
         runs = [(kind, src, seed, *prepare(TASKS / "distance_sweep.yaml",
                                            [*CLOSED_LOOP, *base, *errors, *more,
                                             f"model_errors.seed={seed}"], mode="qp"))
@@ -462,7 +463,9 @@ class Compare:
         self.sections.append(
             "## Model errors\n\nThe simulated head differs from the controller's model; the "
             "target is triangulated from the wide cameras *through the same wrong model* (the "
-            "paper's set-up), or — for contrast — given to the controller exactly. Each head "
+            "paper's set-up), or — for contrast — given to the controller exactly, or "
+            "triangulated by the narrow pair once both narrow cameras see it (foveal "
+            "perception, `perception.foveal`: not in the paper). Each head "
             "runs the distance sweep (30–400 cm); the figure is its worst steady-state "
             "narrow-image error.\n\n"
             + md_table(["perturbation", "target from", "heads", "median [px]", "95th pct [px]",
@@ -477,18 +480,20 @@ class Compare:
             return ""
         f_n, h, base = geometry
         worst = errs[kind]["wide stereo (projected)"]
+        foveal = errs[kind].get("foveal (projected)", [np.nan] * len(worst))
         order = sorted(range(len(worst)), key=lambda i: abs(vergence[kind][i]))
         rows = [[i, vergence[kind][i], f_n * h / base * np.radians(abs(vergence[kind][i])),
-                 worst[i]] for i in order]
+                 worst[i], foveal[i]] for i in order]
         return (
             f"\n**Joint zeros ±1°, per head.** Only the eye pans' zero errors differ between the "
             "eyes (neck and eye tilt move all four cameras rigidly, and cancel); their difference "
             "Δ is a vergence error. The wide pair then measures the inverse depth off by Δ/B "
             f"(B = {base * 1e3:.0f} mm) at any distance, and the narrow camera, h = "
             f"{h * 1e3:.0f} mm below its wide one, corrects its parallax with that depth: it lands "
-            f"f_n·(h/B)·|Δ| off (f_n = {f_n:.0f} px), vertically, wherever the target is.\n\n"
+            f"f_n·(h/B)·|Δ| off (f_n = {f_n:.0f} px), vertically, wherever the target is. "
+            "Foveal perception aims each narrow camera along its own measured ray instead.\n\n"
             + md_table(["head", "Δ = right − left pan zero [°]", "f_n·(h/B)·|Δ| [px]",
-                        "worst narrow [px]"], rows) + "\n")
+                        "worst narrow [px]", "foveal: worst narrow [px]"], rows) + "\n")
 
     CALIBRATED_HEADS = 100
     RENDERED_HEADS = 10

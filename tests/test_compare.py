@@ -51,6 +51,8 @@ def test_quick_compare_writes_a_report_whose_figures_exist_and_numbers_parse(tmp
         5, 10, 20, 40]
     stats = summary["model_errors"]["stats"]
     assert all(np.isfinite(s["median_px"]) for d in stats.values() for s in d.values())
+    assert all(set(d) == {"wide stereo (projected)", "true position", "foveal (projected)"}
+               for d in stats.values())
     # far targets: centred in every mode, however far
     far = summary["far_targets_worst_narrow_px"]
     assert len(far["targets_m"]) == 8
