@@ -29,10 +29,15 @@ from numba.core import caching
 ROOT = Path(__file__).resolve().parent
 
 
-@cache
 def package_digest(root: Path = ROOT) -> bytes:
     """SHA-256 of every ``.py`` file under ``root`` (relative paths and contents, sorted),
-    but for ``__pycache__`` folders (generated kernels live there)."""
+    but for ``__pycache__`` folders (generated kernels live there); computed once per process
+    and root (every kernel of a process gets the same stamp, even if a file changes)."""
+    return _digest(Path(root).resolve())
+
+
+@cache
+def _digest(root: Path) -> bytes:
     h = hashlib.sha256()
     for path in sorted(root.rglob("*.py")):
         if "__pycache__" in path.relative_to(root).parts:

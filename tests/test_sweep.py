@@ -116,7 +116,7 @@ base: {ROOT / 'tasks' / 'default.yaml'}
 set: [sim.kind=kinematic, perception.mode=truth, run.settle_s=0.5]
 grid:
   sim.initial: [{{}}, {{no_such_joint: 0.1}}]
-  run.duration_s: [1.0, 600.0]
+  run.duration_s: [1.0, 20000.0]
 metrics: [gaze_error_m.max]
 timeout_s: 15
 """)
@@ -125,10 +125,10 @@ timeout_s: 15
     rows = {(r["sim.initial"], r["run.duration_s"]): r for r in read_csv(out / "results.csv")}
     good = rows["{}", "1.0"]
     assert good["status"] == "ok" and float(good["gaze_error_m.max"]) >= 0
-    slow = rows["{}", "600.0"]
+    slow = rows["{}", "20000.0"]
     assert slow["status"] == "timeout" and "15 s" in slow["error"]
     assert 14 < float(slow["wall_s"]) < 90
-    for dur in ("1.0", "600.0"):
+    for dur in ("1.0", "20000.0"):
         bad = rows["{no_such_joint: 0.1}", dur]
         assert bad["status"] == "error" and bad["gaze_error_m.max"] == ""
         assert bad["error"].startswith("ConfigError: ") and "no_such_joint" in bad["error"]
