@@ -60,9 +60,10 @@ def _truth(sim, cam: str, pose) -> np.ndarray:
 
 @pytest.mark.parametrize("roll_deg", [10.0, 190.0])
 def test_board_renders_where_it_is_and_is_numbered_from_its_black_corner(head, roll_deg):
-    """In front of each camera of a head with intrinsics errors, upright and upside down:
-    every corner detected within 0.15 px of the true projection (true intrinsics; qp_gaze
-    pixels), corner 0 at the same board point."""
+    """In front of each camera of a head with intrinsics errors, upright and upside down,
+    tilted 23°: every corner within 0.02 px of the true projection (true intrinsics; qp_gaze
+    pixels) once the board is aligned with the image (the detector alone: 0.03–0.2 px),
+    corner 0 at the same board point."""
     model, sim = head
     q = np.zeros(model.n_joints)
     sim.reset(q)
@@ -72,9 +73,31 @@ def test_board_renders_where_it_is_and_is_numbered_from_its_black_corner(head, r
         pose = compose(T_wc, T_cb)
         img = SimRig(sim).images(Shot("board", 0, q, (cam,), pose))[cam]
         corners = detect(img, BOARD, 16.0 if "wide" in cam else None)
-        assert corners is not None
+        assert corners is not None and corners.aligned
         err = np.linalg.norm(corners.uv - _truth(sim, cam, pose), axis=1)
-        assert err.max() < 0.15, (cam, err.max())
+        assert err.max() < 0.02, (cam, err.max())
+        raw = detect(img, BOARD, 16.0 if "wide" in cam else None, align_board=False)
+        assert not raw.aligned and raw.uv == pytest.approx(corners.uv, abs=0.25)
+
+
+def test_an_alignment_that_moved_the_grid_or_found_no_board_is_refused(head):
+    """align() keeps nothing it cannot trust: a start a third of a square off (it converges
+    back onto the board, further than MAX_SHIFT_SQUARES from where it started) and an image
+    without a board give None; detect() then keeps the detector's corners."""
+    from qp_gaze.calibration.align import align
+    from qp_gaze.calibration.detect import square_px, to_gray
+
+    model, sim = head
+    q = np.zeros(model.n_joints)
+    sim.reset(q)
+    pose = compose(sim.camera_pose("left_narrow"), (FACING @ rot_x(0.3), np.array([0, 0, 0.5])))
+    gray = to_gray(SimRig(sim).images(Shot("board", 0, q, ("left_narrow",), pose))
+                   ["left_narrow"])
+    good = detect(gray, BOARD, align_board=False).uv - 0.5  # OpenCV pixels
+    side = square_px(good.astype(np.float32), BOARD)
+    assert align(gray, good, BOARD, side) is not None
+    assert align(gray, good + np.array([side / 3, 0.0]), BOARD, side) is None
+    assert align(np.full_like(gray, 128), good, BOARD, side) is None
 
 
 def test_intrinsics_errors_change_what_mujoco_renders(head):

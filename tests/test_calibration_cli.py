@@ -39,27 +39,30 @@ def calibrated(tmp_path_factory):
 
 
 def test_simulated_head_is_calibrated_within_tolerance(calibrated):
-    """12 views per stage and eye (the default 20 does better; see the README)."""
+    """12 views per stage and eye (the default 20 does better; see the README): the issue's
+    targets — except a narrow camera's principal point (≈ 0.5–0.7 px at 12 views, target
+    0.5 px), which no prediction needs (the mapping error below is what gaze uses)."""
     out, _, s = calibrated
     assert (out / "calibration.yaml").is_file() and (out / "report.md").is_file()
     assert (out / "figures" / "corners.png").is_file()
     Calibration.load(out / "calibration.yaml")  # a valid file
     for cam, d in s["cameras"].items():
-        assert d["reprojection_rms_px"] < 0.15, cam
+        assert d["reprojection_rms_px"] < 0.05, cam
     t = s["truth"]
     for cam, d in t["intrinsics"].items():
         e = d["calibrated"]
-        assert abs(e["fx_pct"]) < 0.2 and abs(e["fy_pct"]) < 0.2, cam
-        limit = 0.5 if "wide" in cam else 2.0  # a 22° camera's principal point: see README
+        assert abs(e["fx_pct"]) < 0.1 and abs(e["fy_pct"]) < 0.1, cam
+        limit = 0.3 if "wide" in cam else 1.0  # a 22° camera's principal point: see README
         assert abs(e["cx_px"]) < limit and abs(e["cy_px"]) < limit, cam
         assert abs(d["nominal"]["fx_pct"]) > 0.1  # there was something to calibrate
     for eye, d in t["wide_narrow"].items():
-        assert d["calibrated"]["rotation_deg"] < 0.07, eye
-        assert d["calibrated"]["across_mm"] < 0.3 and d["calibrated"]["along_mm"] < 1.5, eye
-        centre = max(v["centre_px"] for v in t["mapping"][eye]["calibrated"].values())
-        assert centre < 1.0, eye
+        assert d["calibrated"]["rotation_deg"] < 0.05, eye
+        assert d["calibrated"]["across_mm"] < 0.2 and d["calibrated"]["along_mm"] < 1.0, eye
+        mapping = t["mapping"][eye]["calibrated"].values()
+        assert max(v["max_px"] for v in mapping) < 0.5, eye  # 0.3 m – ∞, the whole image
+        assert max(v["centre_px"] for v in mapping) < 0.2, eye
     for pair, d in t["relative_poses"].items():
-        assert d["calibrated"]["rotation_max_deg"] < 0.1, pair
+        assert d["calibrated"]["rotation_max_deg"] < 0.05, pair
         assert d["calibrated"]["rotation_max_deg"] < 0.2 * d["nominal"]["rotation_max_deg"], pair
     identified = [k for k, v in t["parameters"].items() if k.startswith("zero:")
                   and v["identified"]]

@@ -2,9 +2,13 @@
 
 :func:`detect` runs ``cv2.findChessboardCornersSB`` (the sector-based detector: it found every
 board the classic ``findChessboardCorners`` found and more, and localises corners better on
-rendered images), optionally refined by ``cv2.cornerSubPix`` in a 9 × 9 window — on the wide
-cameras only: measured on MuJoCo renders it halved their corner error, and doubled the narrow
-cameras' (their squares are 3–4 times larger, the window then sees one blurred edge).
+rendered images), then refines the grid by aligning the whole board with the image
+(:func:`~qp_gaze.calibration.align.align`: ECC on a homography; 5–10 times smaller corner
+errors than SB's on MuJoCo renders, and no bias that grows with the board's tilt). Where the
+alignment is not trusted, the detector's corners stay, refined by ``cv2.cornerSubPix`` in a
+9 × 9 window on the wide cameras only (measured on MuJoCo renders it halved their corner
+error, and doubled the narrow cameras': their squares are 3–4 times larger, the window then
+sees one blurred edge).
 
 **Numbering.** A detector may return the grid from either end. The board has an even and an odd
 number of squares (:mod:`~qp_gaze.calibration.board`), so the squares diagonally outside the
@@ -22,6 +26,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from qp_gaze.calibration.align import align
 from qp_gaze.calibration.board import Board
 
 SUBPIX_WINDOW = (4, 4)  # half size: a 9 × 9 window
@@ -37,6 +42,7 @@ class Corners:
 
     uv: np.ndarray
     image_size: tuple[int, int]  # (width, height) [px]
+    aligned: bool = False  # refined by aligning the whole board (:mod:`~.align`)
 
     @property
     def opencv(self) -> np.ndarray:
@@ -91,15 +97,18 @@ def square_px(corners: np.ndarray, board: Board) -> float:
 
 
 def detect(image: np.ndarray, board: Board, refine_min_square_px: float | None = None,
-           roi: tuple[int, int, int, int] | None = None) -> Corners | None:
+           roi: tuple[int, int, int, int] | None = None, align_board: bool = True
+           ) -> Corners | None:
     """The board's corners in ``image``, or None if the whole board is not found.
 
     Args:
         image: RGB or grey uint8 image.
         board: the board to look for.
-        refine_min_square_px: ``cornerSubPix`` (9 × 9) after the detector when the squares
-            are at least this large [px]; None: never (narrow cameras).
+        refine_min_square_px: where the alignment is not trusted (or ``align_board`` is
+            off), ``cornerSubPix`` (9 × 9) after the detector when the squares are at least
+            this large [px]; None: never (narrow cameras).
         roi: (x0, y0, x1, y1) [px] to search first; the whole image if not found there.
+        align_board: refine by aligning the whole board (:mod:`~.align`).
     """
     gray = to_gray(image)
     h, w = gray.shape
@@ -115,8 +124,12 @@ def detect(image: np.ndarray, board: Board, refine_min_square_px: float | None =
         corners = _find(gray, board)
     if corners is None:
         return None
-    if refine_min_square_px is not None and square_px(corners, board) >= refine_min_square_px:
+    corners = canonical_order(gray, corners, board)
+    side = square_px(corners, board)
+    aligned = align(gray, corners, board, side) if align_board else None
+    if aligned is not None:
+        corners = aligned
+    elif refine_min_square_px is not None and side >= refine_min_square_px:
         corners = cv2.cornerSubPix(gray, corners.reshape(-1, 1, 2), SUBPIX_WINDOW, (-1, -1),
                                    SUBPIX_CRITERIA).reshape(-1, 2)
-    corners = canonical_order(gray, corners, board)
-    return Corners(corners.astype(float) + OPENCV_TO_QP_GAZE_PX, (w, h))
+    return Corners(corners.astype(float) + OPENCV_TO_QP_GAZE_PX, (w, h), aligned is not None)
