@@ -82,7 +82,8 @@ def test_board_renders_where_it_is_and_is_numbered_from_its_black_corner(head, r
 
 def test_an_alignment_that_moved_the_grid_or_found_no_board_is_refused(head):
     """align() keeps nothing it cannot trust: a start a third of a square off (it converges
-    back onto the board, further than MAX_SHIFT_SQUARES from where it started) and an image
+    back onto the board, further than MAX_SHIFT_SQUARES from where it started), an image so
+    noisy that the best alignment correlates at ≈ 0.7 (< MIN_CORRELATION) and an image
     without a board give None; detect() then keeps the detector's corners."""
     from qp_gaze.calibration.align import align
     from qp_gaze.calibration.detect import square_px, to_gray
@@ -97,6 +98,8 @@ def test_an_alignment_that_moved_the_grid_or_found_no_board_is_refused(head):
     side = square_px(good.astype(np.float32), BOARD)
     assert align(gray, good, BOARD, side) is not None
     assert align(gray, good + np.array([side / 3, 0.0]), BOARD, side) is None
+    noisy = np.random.default_rng(0).normal(gray.astype(float), 120.0)
+    assert align(np.clip(noisy, 0, 255).astype(np.uint8), good, BOARD, side) is None
     assert align(np.full_like(gray, 128), good, BOARD, side) is None
 
 

@@ -48,6 +48,7 @@ def test_simulated_head_is_calibrated_within_tolerance(calibrated):
     Calibration.load(out / "calibration.yaml")  # a valid file
     for cam, d in s["cameras"].items():
         assert d["reprojection_rms_px"] < 0.05, cam
+        assert d["views_aligned"] >= 0.9 * d["views_used"], cam  # the board aligned (ECC)
     t = s["truth"]
     for cam, d in t["intrinsics"].items():
         e = d["calibrated"]

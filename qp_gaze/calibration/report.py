@@ -92,9 +92,10 @@ def write_report(out: Path, summary: dict[str, Any], cap: Any, sol: Any) -> None
     for c, d in summary["cameras"].items():
         k = d["intrinsics"]
         rows.append([c, f"{k['fx']:.2f}", f"{k['fy']:.2f}", f"{k['cx']:.2f}", f"{k['cy']:.2f}",
-                     f"{d['reprojection_rms_px']:.3f}", d["views_used"],
-                     len(d["views_rejected"]), len(d["images_without_board"])])
-    parts.append(md_table(["camera", "fx", "fy", "cx", "cy", "RMS [px]", "views",
+                     f"{d['reprojection_rms_px']:.4f}", d["views_used"],
+                     d.get("views_aligned", ""), len(d["views_rejected"]),
+                     len(d["images_without_board"])])
+    parts.append(md_table(["camera", "fx", "fy", "cx", "cy", "RMS [px]", "views", "aligned",
                            "outliers", "no board"], rows))
     if summary["wide_narrow"]:
         parts.append("\n## Wide → narrow (stereo, intrinsics fixed)\n")

@@ -352,6 +352,7 @@ def _summary(cfg: Config, model: HeadModel, cap: Captured, sol: Solution, opts: 
             "reprojection_rms_px": ir.rms_px,
             "kinematic_fit_rms_px": sol.fit.camera_rms_px.get(c),
             "views_used": len(ir.used),
+            "views_aligned": sum(1 for k, v in cap.views.items() if k[1] == c and v.aligned),
             "views_rejected": {_key(k): why for k, why in ir.rejected.items()},
             "images_without_board": missed,
         }
