@@ -18,7 +18,15 @@ controller:
     damping: 1.0e-6      # λ on ‖q̇‖²_W
     eps_abs: 1.0e-7
     eps_rel: 0.0
-    max_iter: 4000
+    max_iter: 4000       # iteration cap of one tick (OSQP, DAQP, boxqp; strict: both stages);
+                         # a capped solve is a counted fallback. The compiled soft tick's OSQP
+                         # costs ≈ 0.25 µs an iteration (≤ 1 ms capped); strict priority's
+                         # ≈ 1.8 µs (≤ 7 ms capped: 2000 would keep it under 5 ms, but OSQP
+                         # then gives up on 1 % of hostile ticks, soft and strict)
+    proxsuite_max_iter: 20     # proxsuite: outer iterations per solve (≤ 11 used here), of
+    proxsuite_max_iter_in: 10  # ... at most this many inner ones each (its defaults, 10 000 ×
+                               # 1 500, let a strict stage-2 solve run 6·10⁶ inner iterations:
+                               # 10–30 s; capped, ≤ 1.5 ms a tick here)
     polishing: false    # OSQP 1.1 prints a line per solve when polishing finds no active set
                          # (osqp/osqp#785); bounds are enforced by projection either way
     scaling: 0           # OSQP's Ruiz equilibration passes on the box-constrained QPs (soft;
@@ -100,6 +108,9 @@ perception:             # how the controller learns r, ṙ
                          # restarts the filter: a target jump, not a fast target
   hold_s: 0.2            # target lost: hold the last estimate,
   predict_s: 0.5         # then extrapolate this long, then return to rest
+  foveal: false          # also find the target in the narrow images and, once both see it,
+                         # triangulate with them (not in the paper; README: foveal perception)
+  foveal_max_depth_m: 10.0   # … while their rays meet within this depth [m]; beyond: wide
 
 model_errors:            # perturb the simulated head (MuJoCo) vs the controller's model
   link_offset_mm: 0.0
@@ -122,6 +133,8 @@ base_motion:             # the head's base (MuJoCo sim only): fixed | sinusoids 
     bob_m: 0.02
     yaw_rad: 0.05
     roll_rad: 0.02
+  compensate_acceleration: true  # the servos cancel the base's linear acceleration as they
+                         #   cancel gravity (from the specific force; qp_gaze/sim/base_motion.py)
 
 imu:                     # on the base, at its origin, axes of the base frame
   gyro_noise_rad_s: 0.0  # white noise σ per reading
@@ -129,6 +142,8 @@ imu:                     # on the base, at its origin, axes of the base frame
   accel_noise_m_s2: 0.0
   velocity_noise_m_s: 0.0  # the base's linear velocity (the robot's state estimate)
   latency_s: 0.0         # every reading is this old
+  compensate_latency: false  # the loop extrapolates the twist over latency_s (from the last
+                         #   two readings; amplifies the noise by latency/tick)
 
 sim:
   kind: kinematic        # kinematic | mujoco

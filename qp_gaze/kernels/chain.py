@@ -75,6 +75,10 @@ class Chain:
         """x ← stacked tip positions [m], J ← their Jacobian (3·n_tips × nq), at q."""
         tips_jacobian(q, self.rows_f, self.rows_i, self.pose, x, J)
 
+    def tip_points(self, q: np.ndarray, out: np.ndarray) -> None:
+        """out ← the tips' world positions [m] at q, (n_tips, 3) (no Jacobians)."""
+        tip_points(q, self.rows_f, self.rows_i, self.pose, out)
+
 
 @njit(cache=True)
 def _compose(A: np.ndarray, a: int, B: np.ndarray, b: int, out: np.ndarray, o: int) -> None:
@@ -125,6 +129,19 @@ def forward(q: np.ndarray, rows_f: np.ndarray, rows_i: np.ndarray, pose: np.ndar
         else:
             _motion(kind, rows_f, k, q[col], pose, motion)
             _compose(pose, local, pose, motion, pose, k)
+
+
+@njit(cache=True)
+def tip_points(q: np.ndarray, rows_f: np.ndarray, rows_i: np.ndarray, pose: np.ndarray,
+               out: np.ndarray) -> None:
+    """:func:`forward` at q, then out[e] ← the position [m] of tip e (the last out.shape[0]
+    rows). Into an array the caller made: a numba-made array costs more to hand back to
+    Python than the kinematics."""
+    forward(q, rows_f, rows_i, pose)
+    k0 = rows_f.shape[0] - out.shape[0]
+    for e in range(out.shape[0]):
+        for i in range(3):
+            out[e, i] = pose[k0 + e, 9 + i]
 
 
 @njit(cache=True)

@@ -12,10 +12,12 @@ Per vision frame (:meth:`Perception.observe`, at ``perception.rate_hz``):
    :func:`~qp_gaze.perception.segment.segment` (HSV threshold, largest blob);
 2. **triangulation** with the *controller's* camera poses (its kinematic model, compiled:
    :class:`~qp_gaze.kernels.chain.Chain` with the wide camera frames as rows) — so kinematic
-   model errors show up here, as on the robot — into a point, its stereo covariance (depth σ
-   growing with depth², along the viewing ray) and whether its depth is confident
-   (:mod:`~qp_gaze.perception.triangulate`); rays that do not meet ahead give a direction: a
-   point 1 km along the cyclopean ray;
+   model errors show up here, as on the robot — carried into the world by the base pose on a
+   moving base (``sim.base_pose()``, the robot's estimate of it: R_wc = R_wb·R_bc,
+   p_wc = R_wb·p_bc + p_wb, so the filter sees a world-fixed target stand still) — into a
+   point, its stereo covariance (depth σ growing with depth², along the viewing ray) and
+   whether its depth is confident (:mod:`~qp_gaze.perception.triangulate`); rays that do not
+   meet ahead give a direction: a point 1 km along the cyclopean ray;
 3. the **constant-velocity Kalman filter** (:class:`~qp_gaze.perception.filter.TargetFilter`)
    with that covariance (+ its floor σ_m²·I), which starts afresh
    - when the target was "lost";
@@ -26,7 +28,35 @@ Per vision frame (:meth:`Perception.observe`, at ``perception.rate_hz``):
      the previous step's 2 m;
    - on a direction after a direction: two direction-only measurements from a head that moved
      in between would be triangulated by the head's motion (through the model's errors) — the
-     filter then holds the latest direction, ṙ = 0, until the rays meet again.
+     filter then holds the latest direction, ṙ = 0, until the rays meet again;
+   - when the measured point is more than ``jump_deg`` from the filter's prediction, seen from
+     the middle of the cameras: the target jumped (a saccade then sees the whole jump at once,
+     not a smoothed one with an invented velocity).
+
+   The frame's triangulation, filter step and these tests are one compiled call
+   (:func:`stereo_frame`).
+
+**Foveal perception** (``perception.foveal: true``; not in the paper, off by default). The paper
+finds the target in the wide pair only and holds it in the centre of the narrow images — which
+no wide measurement can do exactly on a real head: the narrow camera sits h = 18 mm below its
+wide one and corrects that parallax with the wide pair's depth, so an eye-pan zero error Δ
+(a vergence error: inverse depth off by Δ/B) leaves it f_n·(h/B)·|Δ| off (10.9 px for
+|Δ| = 1.74°), and a mount error between a narrow camera and its wide one is invisible to any
+loop through the wide images. With ``foveal``, step 1 also finds the target in both narrow
+cameras (projected or rendered, as the wide ones) and, once both see it and their rays meet
+ahead within ``foveal_max_depth_m``, step 2 triangulates the narrow pair instead of the wide
+one. The point then lies on both narrow rays as the model
+places them, so aiming the model's optical axes at it turns each real narrow camera onto its
+own measured ray: the target lands in the narrow images' centres whatever the depth error —
+what remains is the narrow pair's own vertical disparity (two narrow cameras tilted against
+each other, which the shared eye tilt cannot serve both ways). The wide pair finds the target
+and drives the saccades onto it; the narrow pair takes over within their 22° (a switch is a
+filter restart when the two disagree by more than ``jump_deg``). Beyond
+``foveal_max_depth_m`` (10 m) the wide pair stays in charge: the narrow pair's depth there is
+what its model errors make of it (a target 4 m away seen at 20–40 m), and a loop through it
+wound up on a head with mount errors (the eyes 20° off, the target lost: 239 px) — gated,
+that head keeps the wide pair's 38 px. Costs two more projections, or two more renders
+(≈ 9 ms each here), per frame.
 
 ``truth`` skips all of it: r, ṙ are the scenario's (status ``"truth"``).
 
@@ -64,6 +94,7 @@ from qp_gaze.perception.filter import TargetFilter, kalman_predict, kalman_updat
 from qp_gaze.perception.segment import Blob, segment_tracked
 from qp_gaze.perception.triangulate import (
     FAR,
+    MEET,
     NONE,
     OUT_SIZE,
     depth_consistent,
@@ -76,6 +107,13 @@ Mode = Literal["truth", "projected", "rendered"]
 Status = Literal["seen", "held", "predicted", "lost", "truth"]
 _NAN2 = np.full((2, 2), np.nan)
 _NAN3 = np.full(3, np.nan)
+_NO_NOISE = np.zeros(0)
+
+
+def _intrinsics_rows(cams: tuple[PinholeCamera, ...]) -> np.ndarray:
+    """(fx, fy, cx, cy, width, height) [px] per camera, (n, 6)."""
+    return np.array([[c.fx, c.fy, c.cx, c.cy, c.width, c.height] for c in cams],
+                    float).reshape(-1, 6)
 
 
 def project_inside(camera: PinholeCamera, R: np.ndarray, p: np.ndarray,
@@ -114,13 +152,32 @@ def project_rows(poses: np.ndarray, k: np.ndarray, x: np.ndarray, uv: np.ndarray
 
 
 @njit(cache=True)
-def extrapolate(x: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
-    """(r + τ·ṙ, ṙ) as new arrays from the filter state x = [r, ṙ]: the per-tick read-out."""
-    r, v = np.empty(3), np.empty(3)
+def add_noise(uv: np.ndarray, seen: int, noise: np.ndarray, k: np.ndarray) -> None:
+    """uv[i] ← NaN for the cameras i not in the bit mask ``seen``; for those in it, in camera
+    order, + the next two entries of ``noise`` [px] (none left: no noise), NaN where that falls
+    outside the image (k[i] = (fx, fy, cx, cy, width, height))."""
+    j = 0
+    for i in range(uv.shape[0]):
+        if not seen >> i & 1:
+            uv[i, 0] = uv[i, 1] = np.nan
+            continue
+        if j + 2 > noise.shape[0]:
+            continue
+        u, v = uv[i, 0] + noise[j], uv[i, 1] + noise[j + 1]
+        j += 2
+        if 0.0 <= u < k[i, 4] and 0.0 <= v < k[i, 5]:
+            uv[i, 0], uv[i, 1] = u, v
+        else:
+            uv[i, 0] = uv[i, 1] = np.nan
+
+
+@njit(cache=True)
+def extrapolate(x: np.ndarray, tau: float, r: np.ndarray, v: np.ndarray) -> None:
+    """r ← r + τ·ṙ, v ← ṙ from the filter state x = [r, ṙ]: the per-tick read-out, into
+    arrays made in Python (cheaper than handing back arrays numba made)."""
     for i in range(3):
         v[i] = x[3 + i]
         r[i] = x[i] + tau * x[3 + i]
-    return r, v
 
 
 @njit(cache=True)
@@ -140,10 +197,30 @@ def project_frame(q: np.ndarray, rows_f: np.ndarray, rows_i: np.ndarray, pose: n
 
 
 @njit(cache=True)
+def poses_to_world(pose: np.ndarray, rows: np.ndarray, R_wb: np.ndarray,
+                   p_wb: np.ndarray) -> None:
+    """pose[i] ← the world pose of the base-frame pose row pose[i] = [R_bc (row-major), p_bc],
+    i in ``rows``: R_wc = R_wb·R_bc, p_wc = R_wb·p_bc + p_wb (a moving base: the model's
+    camera poses live in the base frame, the triangulation in the world)."""
+    R, p = np.empty(9), np.empty(3)
+    for i in rows:
+        for a in range(3):
+            p[a] = p_wb[a]
+            for c in range(3):
+                p[a] += R_wb[a, c] * pose[i, 9 + c]
+                s = 0.0
+                for b in range(3):
+                    s += R_wb[a, b] * pose[i, 3 * b + c]
+                R[3 * a + c] = s
+        pose[i, :9] = R
+        pose[i, 9:12] = p
+
+
+@njit(cache=True)
 def stereo_frame(pose: np.ndarray, cam_idx: np.ndarray, k: np.ndarray, uv: np.ndarray,
                  sigma_px: float, out: np.ndarray, x: np.ndarray, P: np.ndarray, tau: float,
-                 q: float, floor2: float, initialised: bool, direction_only: bool
-                 ) -> tuple[int, bool]:
+                 q: float, floor2: float, initialised: bool, direction_only: bool,
+                 jump_rad: float) -> tuple[int, bool]:
     """A frame's triangulation (:func:`~qp_gaze.perception.triangulate.triangulate_rays` of
     uv through the model's poses pose[cam_idx]) and, if the filter is ``initialised``, its
     :func:`fuse_frame`. Returns (kind, whether it was fused)."""
@@ -151,19 +228,45 @@ def stereo_frame(pose: np.ndarray, cam_idx: np.ndarray, k: np.ndarray, uv: np.nd
                             uv[0, 1], uv[1, 0], uv[1, 1], sigma_px, out)
     if kind == NONE or not initialised:
         return kind, False
-    return kind, fuse_frame(x, P, tau, q, floor2, out, kind == FAR and direction_only)
+    return kind, fuse_frame(x, P, tau, q, floor2, out, kind == FAR and direction_only, pose,
+                            cam_idx, jump_rad)
+
+
+@njit(cache=True)
+def jump_angle(pose: np.ndarray, cam_idx: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """The angle [rad] between the points a and b [m] seen from the middle c of the cameras at
+    the poses pose[cam_idx[0]], pose[cam_idx[1]]: acos((a − c)·(b − c) / (‖a − c‖‖b − c‖))
+    (the denominator 1 where it is 0)."""
+    i0, i1 = cam_idx[0], cam_idx[1]
+    dot = na = nb = 0.0
+    for i in range(3):
+        c = 0.5 * (pose[i0, 9 + i] + pose[i1, 9 + i])
+        ai, bi = a[i] - c, b[i] - c
+        dot += ai * bi
+        na += ai * ai
+        nb += bi * bi
+    den = math.sqrt(na) * math.sqrt(nb)
+    cos = dot / (den if den != 0.0 else 1.0)
+    return math.acos(max(-1.0, min(1.0, cos)))
 
 
 @njit(cache=True)
 def fuse_frame(x: np.ndarray, P: np.ndarray, tau: float, q: float, floor2: float,
-               out: np.ndarray, direction_again: bool) -> bool:
+               out: np.ndarray, direction_again: bool, pose: np.ndarray, cam_idx: np.ndarray,
+               jump_rad: float) -> bool:
     """One frame's filter step in one compiled call: predict x, P by τ [s] (q = σ_a²), then
     fuse the triangulation ``out`` (:func:`~qp_gaze.perception.triangulate.triangulate_rays`)
     with R = floor2·I + its covariance — unless its inverse depth excludes the prediction's
-    (:func:`~qp_gaze.perception.triangulate.depth_consistent`) or it is a direction after a
-    direction (``direction_again``): then False, and the caller starts the filter afresh."""
+    (:func:`~qp_gaze.perception.triangulate.depth_consistent`), it is a direction after a
+    direction (``direction_again``), or the target jumped: the measured point is more than
+    ``jump_rad`` from the prediction, seen from the middle of the cameras (:func:`jump_angle`,
+    this frame's model poses) — a jump, not a fast target, is not smoothed over many frames
+    (which would invent a velocity a saccade would chase). Then False, and the caller starts
+    the filter afresh."""
     kalman_predict(x, P, tau, q)
     if direction_again or not depth_consistent(x, P, out):
+        return False
+    if jump_angle(pose, cam_idx, out[0:3], x[0:3]) > jump_rad:
         return False
     R = np.empty((3, 3))
     for i in range(3):
@@ -192,6 +295,8 @@ class Estimate:
             (:mod:`~qp_gaze.perception.triangulate`; NaN if none).
         depth_confident: whether that depth was bounded (ŵ − 3σ_ŵ > 0); rays that do not meet
             ahead give only a direction (a point 1 km away along it).
+        foveal: the latest frame's point was triangulated by the narrow pair
+            (``perception.foveal``: both narrow cameras saw the target), not the wide one.
     """
 
     t: float
@@ -203,16 +308,20 @@ class Estimate:
     cameras: tuple[str, ...]
     depth_sigma_m: float = float("nan")
     depth_confident: bool = False
+    foveal: bool = False
 
 
 @dataclass(frozen=True)
 class Observation(Estimate):
     """The result of one vision frame: the :class:`Estimate` at the frame's time, plus the raw
-    triangulated point ``r_measured`` [m] (NaN if the frame gave none) and the blob sizes
-    ``pixel_count`` per camera (rendered mode; 0 if not seen or not rendered)."""
+    triangulated point ``r_measured`` [m] (NaN if the frame gave none), the blob sizes
+    ``pixel_count`` per wide camera (rendered mode; 0 if not seen or not rendered) and, with
+    ``perception.foveal``, the target's pixels in the narrow cameras ``narrow_uv`` [px] (NaN
+    rows where not seen; (0, 2) without)."""
 
     r_measured: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     pixel_count: tuple[int, ...] = ()
+    narrow_uv: np.ndarray = field(default_factory=lambda: np.full((0, 2), np.nan))
 
 
 class Perception:
@@ -242,6 +351,8 @@ class Perception:
         predict_s: float,
         seed: int = 0,
         jump_deg: float = 180.0,
+        foveal: bool = False,
+        foveal_max_depth_m: float = 10.0,
     ) -> None:
         self.mode: Mode = mode
         self.model = model
@@ -253,7 +364,6 @@ class Perception:
         self.hold_s = float(hold_s)
         self.predict_s = float(predict_s)
         self.jump_rad = math.radians(jump_deg)
-        self._prior: np.ndarray | None = None  # the filter's prediction before this frame
         self.seed = int(seed)
         wides = tuple(e.wide for e in model.eyes if e.wide is not None)
         if mode != "truth" and (len(model.eyes) != 2 or len(wides) != 2):
@@ -266,19 +376,29 @@ class Perception:
                 "allowed for this robot: truth")
         self.cameras: tuple[str, ...] = wides if mode != "truth" else ()
         self.intrinsics: tuple[PinholeCamera, ...] = tuple(model.cameras[c] for c in self.cameras)
-        # the wide cameras' poses in the controller's model: the compiled chain with the camera
+        # foveal: the narrow pair too, triangulated once both see the target (module docstring)
+        self.foveal = bool(foveal) and mode != "truth"
+        self.foveal_max_depth_m = float(foveal_max_depth_m)
+        self.narrow: tuple[str, ...] = (tuple(e.narrow for e in model.eyes) if self.foveal
+                                        else ())
+        # the cameras' poses in the controller's model: the compiled chain with the camera
         # frames as its tip rows (tested against pinocchio to 1e-12, tests/test_kernels.py)
         pm = model.pin_model
+        frames = (*self.cameras, *self.narrow)
         self._chain = Chain.from_pinocchio(
             pm, {name: i for i, name in enumerate(model.names)},
-            [pm.getFrameId(c) for c in self.cameras])
+            [pm.getFrameId(c) for c in frames])
         n_rows = self._chain.rows_f.shape[0]
-        self._cam_idx = np.arange(n_rows - len(self.cameras), n_rows)  # their rows
-        self._k = np.array([[c.fx, c.fy, c.cx, c.cy, c.width, c.height]
-                            for c in self.intrinsics], float).reshape(-1, 6)
-        self._sim_k: dict[int, np.ndarray] = {}  # a sim's own intrinsics, where it has them
+        first = n_rows - len(frames)
+        self._cam_idx = np.arange(first, first + len(self.cameras))  # their rows
+        self._fov_idx = np.arange(first + len(self.cameras), n_rows)
+        self._k = _intrinsics_rows(self.intrinsics)
+        self._k_fov = _intrinsics_rows(tuple(model.cameras[c] for c in self.narrow))
+        self._sim_k: dict[tuple[int, tuple[str, ...]], np.ndarray] = {}  # a sim's own
+        # intrinsics, where it has them
         self._tri = np.empty(OUT_SIZE)
         self._sim_rows = np.empty((len(self.cameras), 12))
+        self._sim_rows_fov = np.empty((len(self.narrow), 12))
         self.rest_point = self._rest_point(model)
         self._worker: CameraWorker | None = None  # renders self.cameras[0] (see prepare)
         self._worker_sim: Any = None
@@ -296,7 +416,8 @@ class Perception:
             filter=TargetFilter(**cfg.filter.model_dump()),
             hsv_low=cfg.hsv_low, hsv_high=cfg.hsv_high, min_blob_px=cfg.min_blob_px,
             pixel_noise_px=cfg.pixel_noise_px, hold_s=cfg.hold_s, predict_s=cfg.predict_s,
-            seed=seed, jump_deg=cfg.jump_deg,
+            seed=seed, jump_deg=cfg.jump_deg, foveal=cfg.foveal,
+            foveal_max_depth_m=cfg.foveal_max_depth_m,
         )
 
     @staticmethod
@@ -316,7 +437,8 @@ class Perception:
         self._hold = (self.rest_point.copy(), np.zeros(3))
         self._truth: tuple[float, np.ndarray, np.ndarray] | None = None
         self._uv = _NAN2[: len(self.cameras)].copy()
-        self._last_bbox: list[tuple[int, int, int, int] | None] = [None, None]
+        self._last_bbox: list[tuple[int, int, int, int] | None] = [None, None, None, None]
+        self._foveal_frame = False  # the latest frame's point came from the narrow pair
         self._residual = float("nan")
         self._depth = (float("nan"), False)
         self._direction_only = False  # the filter holds only a direction (started from FAR)
@@ -384,12 +506,33 @@ class Perception:
         if q is None:
             raise ValueError(f"perception mode {self.mode!r} needs the configuration q")
         chain, f, out = self._chain, self.filter, self._tri
+        uv_n = _NAN2
         if self.mode == "projected":
-            uv = self._pixels_projected(sim, np.asarray(true_target, float), self._full_q(q))
+            target, qf = np.asarray(true_target, float), self._full_q(q)
+            uv = self._pixels_projected(sim, target, qf, self.cameras, self._cam_idx, self._k,
+                                        self._sim_rows)
+            if self.foveal:
+                uv_n = self._pixels_projected(sim, target, qf, self.narrow, self._fov_idx,
+                                              self._k_fov, self._sim_rows_fov)
             counts = (0, 0)
         else:
             forward(self._full_q(q), chain.rows_f, chain.rows_i, chain.pose)
             uv, counts = self._pixels_rendered(sim)
+            if self.foveal:
+                uv_n = self._narrow_rendered(sim)
+        if getattr(sim, "base_moving", False):  # the model's poses are in the base frame
+            poses_to_world(chain.pose, self._cam_idx, *sim.base_pose())
+            if self.foveal:
+                poses_to_world(chain.pose, self._fov_idx, *sim.base_pose())
+        # foveal: the narrow pair's point once both narrow cameras see the target
+        fov = self.foveal and bool(np.isfinite(uv_n).all())
+        if fov:  # … and meet ahead within foveal_max_depth_m (the module docstring)
+            kn = triangulate_rays(chain.pose, self._fov_idx[0], self._fov_idx[1],
+                                  self._k_fov[0, :4], self._k_fov[1, :4], uv_n[0, 0],
+                                  uv_n[0, 1], uv_n[1, 0], uv_n[1, 1], f.pixel_sigma_px, out)
+            fov = kn == MEET and out[15] <= self.foveal_max_depth_m
+        idx, k, uv_t = (self._fov_idx, self._k_fov, uv_n) if fov else (self._cam_idx, self._k,
+                                                                        uv)
 
         r_meas = _NAN3
         residual = depth_sigma = float("nan")
@@ -398,23 +541,20 @@ class Perception:
         initialised = f.initialised and self._status_at(t) != "lost"
         if initialised and t < f.t - 1e-12 and np.isfinite(uv).all():
             raise ValueError(f"frame at t = {t} s, before the filter's time {f.t} s")
-        self._prior = f.estimate(t)[0].copy() if initialised else None
         x, P = f.state_arrays()
         kind, fused = stereo_frame(
-            chain.pose, self._cam_idx, self._k, uv, f.pixel_sigma_px, out, x, P,
+            chain.pose, idx, k, uv_t, f.pixel_sigma_px, out, x, P,
             max(t - f.t, 0.0) if initialised else 0.0, f.accel_sigma_m_s2**2,
-            f.meas_sigma_m**2, initialised, self._direction_only)
+            f.meas_sigma_m**2, initialised, self._direction_only, self.jump_rad)
         if kind != NONE:  # NONE where a camera did not see the target (NaN pixels)
             r_meas = out[0:3].copy()
             residual, depth_sigma = float(out[12]), float(out[16])
             confident = is_confident(kind, float(out[13]), float(out[14]))
-            if fused and self._jumped(t, r_meas):  # a target jump, not a fast target:
-                fused = False  # start afresh instead of smoothing it (below)
             if fused:
                 f.t = max(t, f.t)
                 self._direction_only = self._direction_only and kind == FAR
-            else:  # first sighting, elsewhere in depth than the filter believes, or a
-                # direction after a direction: start afresh on this measurement
+            else:  # first sighting, elsewhere in depth than the filter believes, a direction
+                # after a direction, or a jump (fuse_frame): start afresh on this measurement
                 f.reset()
                 self._direction_only = kind == FAR
                 f.update(t, r_meas, out[3:12].reshape(3, 3))
@@ -425,25 +565,13 @@ class Perception:
         self._uv = uv
         self._residual = residual
         self._depth = (depth_sigma, confident)
+        self._foveal_frame = fov and kind != NONE
         r, v, status = self._rv(t)
         obs = Observation(t, r, v, status, uv, residual, self.cameras, depth_sigma, confident,
-                          r_meas if kind != NONE else _NAN3.copy(), counts)
+                          self._foveal_frame, r_meas if kind != NONE else _NAN3.copy(), counts,
+                          uv_n.copy() if self.foveal else _NAN2[:0].copy())
         self.last_observation = obs
         return obs
-
-    def _jumped(self, t: float, r_meas: np.ndarray) -> bool:
-        """Whether r_meas is more than ``jump_deg`` from the filter's prediction before this
-        frame (``_prior``), seen from the middle of the cameras (this frame's poses in the
-        chain's rows): the target jumped — start afresh rather than smooth the jump over many
-        frames (and invent a velocity a saccade would chase)."""
-        if self._prior is None:
-            return False
-        pose = self._chain.pose
-        c = 0.5 * (pose[self._cam_idx[0], 9:12] + pose[self._cam_idx[1], 9:12])
-        a = np.asarray(r_meas) - c
-        b = self._prior - c
-        cos = float(a @ b) / (float(np.linalg.norm(a) * np.linalg.norm(b)) or 1.0)
-        return math.acos(max(-1.0, min(1.0, cos))) > self.jump_rad
 
     def _full_q(self, q: np.ndarray) -> np.ndarray:
         q = np.asarray(q, float)
@@ -455,49 +583,44 @@ class Perception:
         raise ValueError(f"q needs {m.n_joints} (head) or {m.nq} (head + virtual) entries, "
                          f"got shape {q.shape}")
 
-    def _pixels_projected(self, sim: Any, target: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """The target's pixels in the *simulated* wide cameras (MuJoCo's own poses and, where
-        it has them, intrinsics; the model's for a sim without cameras), NaN where outside,
-        behind or occluded, plus noise; the model's camera poses at q into the chain's rows."""
-        rows = self._sim_rows
+    def _pixels_projected(self, sim: Any, target: np.ndarray, q: np.ndarray,
+                          names: tuple[str, ...], cam_idx: np.ndarray, k: np.ndarray,
+                          rows: np.ndarray) -> np.ndarray:
+        """The target's pixels in the *simulated* cameras ``names`` (the wide pair, or the
+        narrow one; MuJoCo's own poses and, where it has them, intrinsics; the model's for a sim
+        without cameras), NaN where outside, behind or occluded, plus noise; the model's camera
+        poses at q into the chain's rows cam_idx (intrinsics k, the sim's poses into rows)."""
         view = getattr(sim, "camera_view", None)
         own, sees = False, -1
         if callable(view):  # poses and line-of-sight checks in one call (MuJoCo)
-            sees = view(self.cameras, rows)
+            sees = view(names, rows)
         elif callable(getattr(sim, "camera_pose", None)):
-            for i, name in enumerate(self.cameras):
+            for i, name in enumerate(names):
                 R, p = sim.camera_pose(name)
                 rows[i, :9], rows[i, 9:] = R.reshape(9), p
         else:
             own = True
-        k = self._k
         intrinsics = getattr(sim, "camera_intrinsics", None)
         if callable(intrinsics):  # what the simulated cameras render with (ground truth)
-            k = self._sim_k.get(id(sim))
+            key = (id(sim), names)
+            k = self._sim_k.get(key)
             if k is None:
-                k = self._sim_k[id(sim)] = np.array(
-                    [[c.fx, c.fy, c.cx, c.cy, c.width, c.height]
-                     for c in (intrinsics(n) for n in self.cameras)], float)
+                k = self._sim_k[key] = _intrinsics_rows(tuple(intrinsics(n) for n in names))
         c = self._chain
-        uv = np.empty((len(self.cameras), 2))
-        seen = project_frame(q, c.rows_f, c.rows_i, c.pose, self._cam_idx, own, rows, k,
-                             target, uv)
+        uv = np.empty((len(names), 2))
+        seen = project_frame(q, c.rows_f, c.rows_i, c.pose, cam_idx, own, rows, k, target, uv)
         if not seen:
             return uv
         seen &= sees  # occluded cameras: the line of sight is blocked
         visible = getattr(sim, "target_visible", None) if sees < 0 else None
-        for i, name in enumerate(self.cameras):
-            if not seen >> i & 1:
-                uv[i] = np.nan
-                continue
-            if visible is not None and not visible(name):
-                uv[i] = np.nan  # occluded: the line of sight is blocked
-                continue
-            if self.pixel_noise_px > 0:
-                noise = self.rng.normal(0.0, self.pixel_noise_px, 2)
-                u, v = uv[i, 0] + float(noise[0]), uv[i, 1] + float(noise[1])
-                ki = k[i]
-                uv[i] = (u, v) if 0.0 <= u < ki[4] and 0.0 <= v < ki[5] else (np.nan, np.nan)
+        if visible is not None:  # a sim without camera_view: its line-of-sight check
+            for i, name in enumerate(names):
+                if seen >> i & 1 and not visible(name):
+                    seen &= ~(1 << i)
+        # the noise of the cameras that see it, in camera order (one draw: the same numbers)
+        n_seen = bin(seen).count("1") if self.pixel_noise_px > 0 else 0
+        noise = self.rng.normal(0.0, self.pixel_noise_px, 2 * n_seen) if n_seen else _NO_NOISE
+        add_noise(uv, seen, noise, k)
         return uv
 
     def _pixels_rendered(self, sim: Any) -> tuple[np.ndarray, tuple[int, ...]]:
@@ -528,6 +651,20 @@ class Perception:
                 counts[i] = blob.pixel_count
         return uv, tuple(counts)
 
+    def _narrow_rendered(self, sim: Any) -> np.ndarray:
+        """The target's pixels [px] in the two narrow cameras, rendered and segmented here (as
+        the wide ones; NaN rows where not seen)."""
+        uv = _NAN2.copy()
+        for i, name in enumerate(self.narrow):
+            cam = self.model.cameras[name]
+            image = sim.render(name, cam.width, cam.height, skybox=False)
+            blob = segment_tracked(image, self._last_bbox[2 + i], self.hsv_low, self.hsv_high,
+                                   self.min_blob_px)
+            self._last_bbox[2 + i] = blob.bbox if blob is not None else None
+            if blob is not None:
+                uv[i] = blob.uv
+        return uv
+
     # ------------------------------------------------------------------ control-rate readout
 
     def _status_at(self, t: float) -> Status:
@@ -548,12 +685,14 @@ class Perception:
         """(r, ṙ) for the controller at time t [s] (see the module docstring for the status)."""
         t = float(t)
         r, v, status = self._rv(t)
-        return Estimate(t, r, v, status, self._uv, self._residual, self.cameras, *self._depth)
+        return Estimate(t, r, v, status, self._uv, self._residual, self.cameras, *self._depth,
+                        self._foveal_frame)
 
     def _rv(self, t: float) -> tuple[np.ndarray, np.ndarray, Status]:
         status = self._status_at(t)
         if status == "seen":
-            r, v = extrapolate(self.filter.state_arrays()[0], t - self.filter.t)
+            r, v = np.empty(3), np.empty(3)
+            extrapolate(self.filter.state_arrays()[0], t - self.filter.t, r, v)
             return r, v, status
         if status == "truth":
             assert self._truth is not None
