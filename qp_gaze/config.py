@@ -99,6 +99,12 @@ class RobotConfig(_Strict):
     # the joints that turn the cameras in the head (the eyes'), the rest of ``joints`` being
     # the neck: eye–head coordination, saccades' speed limits, the demo's "eyes only" preset
     eye_joints: list[str] = Field(default_factory=list)
+    # what each joint's servo can do (robots/generate.py writes them from the MJCF): the
+    # deceleration its effort limit gives at its largest inertia [rad/s² or m/s²], and its
+    # response lag (kv + damping)/kp [s]; they bound q̇ by the braking distance to each limit
+    # (qp_gaze.kernels.safety). A joint not listed has no braking bound.
+    deceleration_rad_s2: dict[str, PosFloat] = Field(default_factory=dict)
+    servo_lag_s: dict[str, NonNegFloat] = Field(default_factory=dict)
 
     @field_validator("eyes")
     @classmethod
@@ -154,6 +160,7 @@ class LimitsConfig(_Strict):
 
     position_rad: dict[str, tuple[Finite, Finite]]
     velocity_rad_s: dict[str, PosFloat]
+    deceleration_rad_s2: dict[str, PosFloat]  # lower than the robot's (braking bound)
 
 
 # --------------------------------------------------------------------------- controller

@@ -4,11 +4,13 @@ Per tick k (t = k·dt): the scenario moves the true target; at the vision rate p
 a frame (``truth`` mode: every tick) and gives the controller its estimate r̂, ṙ̂; the controller
 turns q = [q_head, l] into q̇ — or, once perception has lost the target for longer than it may
 hold and predict, the head returns to its rest pose; a safety layer clips every command into
-the velocity and position limits (whatever the controller asked — the log counts what it asked
-past them); nodding as a *disturbance* then overrides the nodding joint's velocity behind the
-controller's back; the sim integrates the head joints,
-the loop the virtual lengths (they are the controller's own state). Each row of the log holds
-the state at t and the command sent at t.
+the velocity, position and braking bounds (:mod:`qp_gaze.kernels.safety`, whatever the
+controller asked — the stats count what its solver asked past a limit, before any clipping of
+the controller's own: ``ControlResult.raw_qdot``); nodding as a *disturbance* then overrides the
+nodding joint's velocity behind the controller's back, inside the same bounds; the sim
+integrates the head joints, the loop the virtual lengths (they are the controller's own state).
+Each row of the log holds the state at t and the command sent at t (the disturbance's included),
+and the stats count the entries of that very array past a limit.
 """
 
 from __future__ import annotations
@@ -23,11 +25,15 @@ from numba import njit
 from qp_gaze.behaviour import Behaviour
 from qp_gaze.camera import project
 from qp_gaze.controllers import ControlResult
-from qp_gaze.kernels.safety import safety_layer
+from qp_gaze.kernels.safety import count_beyond, safety_layer
 from qp_gaze.perception.imu import Imu
 from qp_gaze.system import System
 
-VIOLATION_TOL = 1e-9  # [rad or m] a command beyond a limit by more than this is a violation
+VIOLATION_TOL = 1e-9  # [rad or m] a command sent beyond a limit by more than this is a violation
+# [rad or m] a solver's raw answer beyond a limit by more than this counts as asked past it:
+# the QP solvers meet their bounds to their tolerance (eps_abs 1e-7 rad/s: 1e-9 rad a tick),
+# the exact ones (boxqp, daqp) to round-off
+ASKED_TOL = 1e-6
 
 
 @njit(cache=True)
@@ -79,8 +85,12 @@ class LoopStats:
     """Counters kept every tick, with or without the full log (for long soaks)."""
 
     ticks: int = 0
-    limit_violations: int = 0  # joint entries the controller asked past a limit (> VIOLATION_TOL)
-    sent_beyond_limits: int = 0  # entries sent past a limit after the safety clamp (must be 0)
+    # entries of q + q̇·dt past a limit by > ASKED_TOL in the controller's raw answer (its
+    # solver's, before any clipping: ControlResult.raw_qdot)
+    limit_violations: int = 0
+    # entries of q + q̇·dt past a limit by > VIOLATION_TOL in the array given to the sim (the
+    # disturbance's override included; must be 0)
+    sent_beyond_limits: int = 0
     nonfinite_commands: int = 0  # ticks whose controller output had NaN/inf (replaced by 0)
     nonfinite_estimates: int = 0  # ticks whose target estimate had NaN/inf (last one held)
     fallbacks: int = 0  # ticks the controller sent its safe fallback
@@ -185,13 +195,22 @@ class Loop:
         # non-finite command becomes zeros. It counts what the command asked beyond a limit.
         lb, ub, qdot = self._lb, self._ub, self._qdot  # qdot: this tick's command (copied
         # wherever it is kept)
-        finite, violations, sent, overshoot = safety_layer(  # the controllers' bounds
-            self.q, np.asarray(res.qdot, float), m.lower, m.upper, m.velocity_limit, self.dt,
-            n, VIOLATION_TOL, lb, ub, qdot)
+        finite, overshoot = safety_layer(  # the controllers' bounds
+            self.q, np.asarray(res.qdot, float), m.lower, m.upper, m.velocity_limit,
+            m.deceleration_limit, m.servo_lag, self.dt, n, lb, ub, qdot)
+        asked = np.asarray(res.asked, float)
+        violations = (count_beyond(self.q, asked, m.lower, m.upper, self.dt, ASKED_TOL)
+                      if _all_finite(asked, asked) else 0)
         if not finite:
             self.stats.nonfinite_commands += 1
+        nod = s.tasks.get("nodding")
+        if nod is not None and nod.mode == "disturbance":
+            i = self._nod_index
+            # the disturbance obeys the same safety layer (it drives a real joint)
+            qdot[i] = min(max(nod.velocity(self.q[i], t), lb[i]), ub[i])
         self.stats.limit_violations += violations
-        self.stats.sent_beyond_limits += sent
+        self.stats.sent_beyond_limits += count_beyond(self.q, qdot, m.lower, m.upper, self.dt,
+                                                      VIOLATION_TOL)
         self.stats.max_overshoot = max(self.stats.max_overshoot, overshoot)
         self.stats.ticks += 1
         self.behaviour.after(t, self.q, qdot, est.status, res.status)
@@ -203,14 +222,7 @@ class Loop:
             self.log.r_est.append(np.array(r_hat, float))
             self.log.perception.append(est.status)
 
-        head_qdot = qdot[:n]  # the sim copies it
-        nod = s.tasks.get("nodding")
-        if nod is not None and nod.mode == "disturbance":
-            head_qdot = head_qdot.copy()
-            i = self._nod_index
-            # the disturbance obeys the same safety layer (it drives a real joint)
-            head_qdot[i] = min(max(nod.velocity(self.q[i], t), lb[i]), ub[i])
-        self.q[:n] = s.sim.step(head_qdot, self.dt)
+        self.q[:n] = s.sim.step(qdot[:n], self.dt)  # the sim copies it
         _integrate_lengths(self.q, qdot, n, self.dt, m.lower, m.upper)
         # a robot across a process boundary may have moved on by more than one tick (the
         # controller fell behind, or held): the loop's clock then follows the robot's
@@ -221,9 +233,8 @@ class Loop:
         already beyond one (a servo overshoot, a disturbance), any further out than it is:
         pulling it back at the speed limit is not a violation."""
         m = self.s.model
-        scratch = np.empty((3, m.nq))
-        return safety_layer(self.q, np.asarray(qdot, float), m.lower, m.upper, m.velocity_limit,
-                            self.dt, m.n_joints, VIOLATION_TOL, *scratch)[1]
+        return count_beyond(self.q, np.asarray(qdot, float), m.lower, m.upper, self.dt,
+                            VIOLATION_TOL)
 
     def _place_occluder(self, r: np.ndarray, t: float) -> None:
         """During the scenario's occlusion window, stand the occluder halfway between the wide
@@ -248,7 +259,7 @@ class Loop:
         lb, ub = s.controller.velocity_bounds(self.q)
         m.update(self.q)
         return ControlResult(np.clip(qdot, lb, ub), "lost: returning to rest", 0,
-                             time.perf_counter() - start)
+                             time.perf_counter() - start, raw_qdot=qdot)
 
     def _ground_truth_pixels(self, r: np.ndarray) -> np.ndarray:
         """The target's pixel in every camera, from the *simulated* head: MuJoCo's own camera

@@ -130,6 +130,9 @@ class HeadModel:
         rest: dict[str, float] | None = None,
         position_limits_rad: dict[str, tuple[float, float]] | None = None,
         velocity_limits_rad_s: dict[str, float] | None = None,
+        deceleration_limits_rad_s2: dict[str, float] | None = None,
+        deceleration_rad_s2: dict[str, float] | None = None,
+        servo_lag_s: dict[str, float] | None = None,
         source: str | None = None,
         eye_joints: list[str] | None = None,
         calibration: Calibration | None = None,
@@ -239,6 +242,26 @@ class HeadModel:
         if np.any(self.velocity_limit <= 0):
             bad = [n for n, v in zip(self.names, self.velocity_limit, strict=True) if v <= 0]
             raise ModelError(src, "urdf", f"joints without a velocity limit: {bad}")
+        #: the braking deceleration of each entry [rad/s² or m/s²] (inf: no braking bound —
+        #: joints the robot file does not list, and the virtual lengths, the loop's own state)
+        #: and its servo's response lag [s]: see qp_gaze.kernels.safety.velocity_bounds.
+        #: The robot file describes every servo (those of joints not controlled are unused).
+        self.deceleration_limit = np.full(self.nq, np.inf)
+        self.servo_lag = np.zeros(self.nq)
+        for key, values, out in (("deceleration_rad_s2", deceleration_rad_s2,
+                                  self.deceleration_limit),
+                                 ("servo_lag_s", servo_lag_s, self.servo_lag)):
+            for name, v in (values or {}).items():
+                if name not in movable and name not in self.joint_names:
+                    raise ModelError(src, f"{key}.{name}", "not a movable joint of the URDF")
+                if name in self.joint_names:
+                    out[self.joint_names.index(name)] = float(v)
+        for name, v in (deceleration_limits_rad_s2 or {}).items():
+            i = self._index(name, src, "limits.deceleration_rad_s2")
+            if i >= self.n_joints:
+                raise ModelError(src, f"limits.deceleration_rad_s2.{name}",
+                                 "a virtual length has no servo")
+            self.deceleration_limit[i] = min(float(v), self.deceleration_limit[i])
 
         self.rest = np.zeros(self.nq)
         self.rest[self.n_joints:] = 1.0
@@ -294,6 +317,9 @@ class HeadModel:
             rest=robot.rest,
             position_limits_rad=dict(limits.position_rad) if limits else None,
             velocity_limits_rad_s=dict(limits.velocity_rad_s) if limits else None,
+            deceleration_limits_rad_s2=dict(limits.deceleration_rad_s2) if limits else None,
+            deceleration_rad_s2=robot.deceleration_rad_s2,
+            servo_lag_s=robot.servo_lag_s,
             source=source,
             eye_joints=robot.eye_joints,
             calibration=calibration,

@@ -7,7 +7,10 @@
 Each robot is a tree of links made of primitive shapes (box / cylinder / sphere). The same
 spec produces ``head.urdf`` (ROS / pinocchio), ``head.xml`` (the MuJoCo robot) and
 ``scene.xml`` (floor, lights, skybox, a red mocap ``target``, an occluder and the chessboard of
-``qp-gaze calibrate``, whose texture ``calibration_board.png`` it writes too). Masses and
+``qp-gaze calibrate``, whose texture ``calibration_board.png`` it writes too) and qp_gaze's
+robot file ``qp_gaze.yaml``, whose cameras' intrinsics and servo figures (the braking
+deceleration each servo's effort limit gives at the joint's largest inertia, and the servo's
+response lag) it computes from the MJCF with MuJoCo (:func:`servo_figures`). Masses and
 inertias are computed here from the shapes and their densities; every number is written with
 ``repr`` precision, so the URDF and the MJCF describe the same kinematics to ~1e-16.
 
@@ -128,6 +131,9 @@ class Robot:
     target: tuple[float, float, float]
     view: View
     extent: float = field(default=1.0)
+    # qp_gaze.yaml's lines before its generated ones (cameras, servo figures)
+    qp_gaze: tuple[str, ...] = ()
+    qp_gaze_tail: tuple[str, ...] = ()
 
     def link(self, name: str) -> Link:
         return next(link for link in self.links if link.name == name)
@@ -252,6 +258,26 @@ FOVEATED_HEAD = Robot(
     target=(1.08, 0.0, 1.62),  # 1.0 m in front of the eye-pan axes, at eye height
     view=View(lookat=(0.05, 0.0, 1.47), distance=1.25, azimuth=210.0, elevation=-16.0),
     extent=2.0,
+    qp_gaze=(
+        "# qp_gaze's description of this head: which joints to control, the eyes, the cameras.",
+        "# Paths are relative to this file. Intrinsics: see README.md (640×480, square pixels).",
+        "urdf: head.urdf",
+        "mjcf: scene.xml",
+        "joints: [neck_pitch, neck_roll, neck_yaw, head_pitch, eye_tilt, left_eye_pan, "
+        "right_eye_pan]",
+        "locked: {}",
+        "eyes:",
+        "  - {name: left, narrow: left_narrow, wide: left_wide}",
+        "  - {name: right, narrow: right_narrow, wide: right_wide}",
+        "optical_axis: [0, 0, 1]          # +z of the optical frame (OpenCV convention)",
+        "virtual_length_m: [0.05, 10.0]   # range of each virtual prismatic link",
+        "virtual_speed_m_s: 20.0          # speed limit of each virtual link",
+    ),
+    qp_gaze_tail=(
+        "eye_joints: [eye_tilt, left_eye_pan, right_eye_pan]   # turn the cameras in the head",
+        "rest: {}                          # joint → rest angle [rad]; unlisted joints rest at "
+        "0, lengths at 1 m",
+    ),
 )
 
 PAN_TILT = Robot(
@@ -300,6 +326,20 @@ PAN_TILT = Robot(
     target=(1.05, 0.0, 1.15),  # 1.0 m in front of the camera, at camera height (mast at 0)
     view=View(lookat=(0.0, 0.0, 1.05), distance=1.1, azimuth=210.0, elevation=-18.0),
     extent=2.0,
+    qp_gaze=(
+        "# qp_gaze's description of the pan–tilt head: one eye, no wide camera, the mast "
+        "locked.",
+        "urdf: head.urdf",
+        "mjcf: scene.xml",
+        "joints: [pan, tilt]",
+        "locked: {mast_lift: 0.1}",
+        "eyes:",
+        "  - {name: eye, narrow: camera}",
+        "optical_axis: [0, 0, 1]",
+        "virtual_length_m: [0.05, 10.0]",
+        "virtual_speed_m_s: 20.0",
+    ),
+    qp_gaze_tail=("rest: {}",),
 )
 
 ROBOTS = (FOVEATED_HEAD, PAN_TILT)
@@ -616,6 +656,72 @@ def calibration_board_files(robot: Robot) -> dict[Path, str | bytes]:
 # --------------------------------------------------------------------------- driver
 
 
+SERVO_SAMPLES = 2000  # random configurations searched for each joint's largest inertia
+
+
+def _round(x: float, up: bool) -> float:
+    """x to 3 significant digits, rounded up or down (a figure that errs on the safe side)."""
+    e = 10.0 ** (math.floor(math.log10(abs(x))) - 2)
+    return float(f"{(math.ceil(x / e - 1e-9) if up else math.floor(x / e + 1e-9)) * e:.3g}")
+
+
+def servo_figures(mjcf: str) -> dict[str, tuple[float, float]]:
+    """joint → (braking deceleration [rad/s² or m/s²], servo lag [s]) of an MJCF robot.
+
+    The deceleration is what the joint's effort limit (``actuatorfrcrange``, which caps the
+    sum of its servos' forces) gives at its largest inertia M_jj (the joint-space inertia,
+    rotor armature included, over SERVO_SAMPLES random configurations), rounded down: gravity is
+    compensated (``gravcomp``) and the joint's damping only helps braking. The lag is the PD
+    servo's time constant (kv + damping)/kp [s], rounded up: the time its force takes to take up
+    a velocity change (from the position error it needs), on top of the control tick."""
+    import mujoco
+
+    m = mujoco.MjModel.from_xml_string(mjcf)
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(0)
+    M = np.zeros((m.nv, m.nv))
+    m_max = np.zeros(m.nv)
+    for _ in range(SERVO_SAMPLES):
+        d.qpos[m.jnt_qposadr] = rng.uniform(m.jnt_range[:, 0], m.jnt_range[:, 1])
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, M)
+        m_max = np.maximum(m_max, np.diag(M))
+    out = {}
+    for j in range(m.njnt):
+        name = m.joint(j).name
+        dof = int(m.jnt_dofadr[j])
+        kp = float(m.actuator(f"{name}_pos").gainprm[0])
+        kv = float(m.actuator(f"{name}_vel").gainprm[0])
+        effort = float(m.jnt_actfrcrange[j, 1])
+        out[name] = (_round(effort / m_max[dof], up=False),
+                     _round((kv + float(m.dof_damping[dof])) / kp, up=True))
+    return out
+
+
+def _yaml_map(values: dict[str, float]) -> str:
+    return "{" + ", ".join(f"{k}: {v!r}" for k, v in values.items()) + "}"
+
+
+def write_qp_gaze(robot: Robot, mjcf: str) -> str:
+    """qp_gaze.yaml: the robot's hand-written lines, then its cameras' intrinsics and its
+    servo figures, written from the spec and the MJCF."""
+    width = max(len(c.link) for c in robot.cameras) + 1
+    out = list(robot.qp_gaze) + ["cameras:"]
+    for c in sorted(robot.cameras, key=lambda c: (c.link.split("_")[-1] != "narrow", c.link)):
+        out.append(f"  {c.link + ':':<{width}} {{width: {c.width}, height: {c.height}, "
+                   f"fx: {c.fx!r}, fy: {c.fx!r}, cx: {c.width / 2!r}, cy: {c.height / 2!r}}}")
+    servo = servo_figures(mjcf)
+    out += [
+        "# the servos (robots/generate.py, from head.xml): the deceleration their effort limit",
+        "# gives at the joint's largest inertia, and their lag (kv + damping)/kp: they bound",
+        "# the approach speed to a limit by the braking distance (README: Safety)",
+        f"deceleration_rad_s2: {_yaml_map({k: v[0] for k, v in servo.items()})}",
+        f"servo_lag_s: {_yaml_map({k: v[1] for k, v in servo.items()})}",
+    ]
+    out += list(robot.qp_gaze_tail)
+    return "\n".join(out) + "\n"
+
+
 def generated_files() -> dict[Path, str | bytes]:
     """Every generated file (path -> text, or bytes for images)."""
     files: dict[Path, str | bytes] = {}
@@ -623,6 +729,7 @@ def generated_files() -> dict[Path, str | bytes]:
         d = HERE / robot.name
         files[d / "head.urdf"] = write_urdf(robot)
         files[d / "head.xml"] = write_mjcf(robot)
+        files[d / "qp_gaze.yaml"] = write_qp_gaze(robot, files[d / "head.xml"])
         files[d / "scene.xml"] = write_scene(robot)
         files.update(calibration_board_files(robot))
     return files

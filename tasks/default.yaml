@@ -7,6 +7,7 @@ robot: ../robots/foveated_head/qp_gaze.yaml   # or an inline mapping (see the RE
 limits:                  # narrower than the URDF's, for experiments
   position_rad: {}       # joint: [lower, upper]
   velocity_rad_s: {}     # joint: max speed
+  deceleration_rad_s2: {}  # joint: max braking deceleration (below the robot file's)
 
 controller:
   mode: qp               # qp | pinv | placo

@@ -91,23 +91,35 @@ def test_box_qp_reports_what_it_cannot_solve():
 
 
 def test_safety_layer_clips_and_counts_like_the_numpy_rule():
-    from qp_gaze.kernels.safety import safety_layer
+    from qp_gaze.kernels.safety import count_beyond, safety_layer
 
     rng = np.random.default_rng(5)
     n, dt, tol = 9, 0.01, 1e-9
     lower, upper = -rng.uniform(0.1, 1.0, n), rng.uniform(0.1, 1.0, n)
     vmax = rng.uniform(0.5, 3.0, n)
+    amax = rng.uniform(5.0, 500.0, n)
+    amax[7:] = np.inf  # the virtual lengths: no braking bound
+    lag = rng.uniform(0.0, 0.05, n)
     lb, ub, out = np.empty(n), np.empty(n), np.empty(n)
-    asked_total = 0
+    asked_total = braked = 0
     for k in range(500):
         q = rng.uniform(lower - 0.05, upper + 0.05)  # sometimes beyond a limit already
         qdot = rng.normal(0, 4.0, n)
         if k % 50 == 0:
             qdot[3] = np.nan
-        finite, asked, sent, overshoot = safety_layer(q, qdot, lower, upper, vmax, dt, 7, tol,
-                                                      lb, ub, out)
-        ref_lb = np.clip((lower - q) / dt, -vmax, vmax)
-        ref_ub = np.clip((upper - q) / dt, -vmax, vmax)
+        finite, overshoot = safety_layer(q, qdot, lower, upper, vmax, amax, lag, dt, 7, lb, ub,
+                                         out)
+        tau = dt + lag
+        with np.errstate(invalid="ignore"):
+            brake_hi = np.where(upper > q, np.sqrt((amax * tau) ** 2 + 2 * amax *
+                                                   np.maximum(upper - q, 0)) - amax * tau, 0.0)
+            brake_lo = np.where(q > lower, np.sqrt((amax * tau) ** 2 + 2 * amax *
+                                                   np.maximum(q - lower, 0)) - amax * tau, 0.0)
+        brake_hi[7:] = brake_lo[7:] = np.inf
+        ref_ub = np.minimum(np.clip((upper - q) / dt, -vmax, vmax), brake_hi)
+        ref_lb = np.minimum(np.maximum(np.clip((lower - q) / dt, -vmax, vmax), -brake_lo),
+                            ref_ub)
+        braked += int(np.count_nonzero(brake_hi < np.clip((upper - q) / dt, -vmax, vmax)))
         cmd = np.zeros(n) if not np.all(np.isfinite(qdot)) else qdot
         beyond = np.maximum(lower - q, q - upper)
         excess = np.maximum(beyond, 0.0) + tol
@@ -117,10 +129,24 @@ def test_safety_layer_clips_and_counts_like_the_numpy_rule():
             return int(np.count_nonzero(np.maximum(lower - c, c - upper) > excess))
 
         assert finite == bool(np.all(np.isfinite(qdot)))
-        np.testing.assert_array_equal(lb, ref_lb)
-        np.testing.assert_array_equal(ub, ref_ub)
-        np.testing.assert_array_equal(out, np.clip(cmd, ref_lb, ref_ub))
-        assert asked == count(cmd) and sent == count(out) == 0
+        np.testing.assert_allclose(lb, ref_lb, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(ub, ref_ub, rtol=1e-12, atol=1e-12)
+        assert np.all(lb <= ub)
+        np.testing.assert_array_equal(out, np.clip(cmd, lb, ub))
+        asked = count_beyond(q, cmd, lower, upper, dt, tol)
+        assert asked == count(cmd) and count_beyond(q, out, lower, upper, dt, tol) == 0
         assert overshoot == beyond[:7].max()
         asked_total += asked
     assert asked_total > 100
+    assert braked > 100  # the braking bound did bind
+
+
+def test_a_servo_braking_at_its_bound_stops_inside_the_limit():
+    """v_brake(m): moving v for one tick of lag τ then braking at a covers v·τ + v²/(2a) = m."""
+    from qp_gaze.kernels.safety import braking_speed
+
+    for m, a, tau in [(0.3, 29.1, 0.06), (0.01, 989.0, 0.04), (1e-6, 50.0, 0.01)]:
+        v = braking_speed(m, a, tau)
+        assert v * tau + v * v / (2 * a) == pytest.approx(m, rel=1e-9)
+    assert braking_speed(0.0, 10.0, 0.01) == 0.0 and braking_speed(-1.0, 10.0, 0.01) == 0.0
+    assert braking_speed(0.1, np.inf, 0.01) == np.inf

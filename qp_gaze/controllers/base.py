@@ -1,8 +1,12 @@
 """The one controller interface: (q, r, ṙ, t) → q̇ and a status.
 
 Every controller sees the same :class:`HeadModel` and :class:`TaskSet`, and honours the same hard
-bounds on q̇ (:meth:`Controller.velocity_bounds`): the velocity limits, and the position limits one
-tick ahead, q + q̇·dt ∈ [q_lo, q_hi] (virtual lengths included).
+bounds on q̇ (:meth:`Controller.velocity_bounds`): the velocity limits, the position limits one
+tick ahead, q + q̇·dt ∈ [q_lo, q_hi] (virtual lengths included), and the braking distance to each
+limit (:mod:`qp_gaze.kernels.safety`).
+
+A :class:`ControlResult` carries the command (inside the bounds for qp and placo) and the solver's
+raw answer before any clipping, ``raw_qdot``: what the loop counts as "asked past a limit".
 """
 
 from __future__ import annotations
@@ -27,6 +31,14 @@ class ControlResult:
     status: str  # "solved", or why a fallback was used
     iterations: int = 0
     solve_time_s: float = 0.0
+    # the solver's own answer before the controller clipped it into the bounds (None: qdot
+    # itself, nothing was clipped)
+    raw_qdot: np.ndarray | None = None
+
+    @property
+    def asked(self) -> np.ndarray:
+        """What the controller's solver asked for: ``raw_qdot``, or ``qdot`` if not clipped."""
+        return self.qdot if self.raw_qdot is None else self.raw_qdot
 
     @property
     def ok(self) -> bool:
@@ -62,7 +74,8 @@ class Controller(ABC):
         self.base_twist = np.zeros(6)
 
     def velocity_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Hard bounds (lb, ub) on q̇: velocity limits ∩ position limits after one tick.
+        """Hard bounds (lb, ub) on q̇: velocity limits ∩ position limits after one tick ∩ the
+        braking bounds (:func:`qp_gaze.kernels.safety.velocity_bounds`).
 
         If q is already outside a limit (pushed there by a disturbance), the bound pulls back
         at no more than the velocity limit; lb ≤ ub always holds.
@@ -72,8 +85,9 @@ class Controller(ABC):
 
     def _bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`velocity_bounds` into the controller's buffers (overwritten every tick)."""
-        velocity_bounds(np.asarray(q, float), self.model.lower, self.model.upper, self._v,
-                        self.dt, self._lb, self._ub)
+        m = self.model
+        velocity_bounds(np.asarray(q, float), m.lower, m.upper, self._v, m.deceleration_limit,
+                        m.servo_lag, self.dt, self._lb, self._ub)
         return self._lb, self._ub
 
     def set_base_twist(self, twist: np.ndarray) -> None:

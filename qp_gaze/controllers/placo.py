@@ -12,6 +12,11 @@ one tick ahead, by row shape:
   symmetric (|q̇ᵢ| ≤ v, e.g. blocking: v = 0); other bounds give a fallback saying so;
 - general rows (RowsTask) have no placo counterpart: refused when the controller is built.
 
+The hard bounds are placo's own constraints: every tick its joint limits are set to
+q + dt·[lb, ub], the velocity, position and braking bounds of :meth:`Controller.velocity_bounds`
+(placo's joint-limit constraint keeps q + Δq inside them), with its velocity limits on as well.
+Its answer is returned before and after the projection onto the bounds (``raw_qdot``, ``qdot``).
+
 Weights are the YAML's, as soft tasks, and placo's regularisation is set to
 ``controller.qp.damping`` so that both solve the same QP (placo's own strict levels are not
 used: a hard gaze task becomes infeasible as soon as a limit blocks it). q̇ = Δq / dt.
@@ -159,6 +164,12 @@ class PlacoController(Controller):
             why = self._velocity_limits(state)
             if why:
                 return ControlResult(np.zeros(m.nq), f"fallback: {why}; holding")
+        lb, ub = self._bounds(state.q)
+        # this tick's bounds as placo's joint limits (they hold the braking bound, which
+        # placo's own velocity and position limits do not know)
+        lo, hi = state.q + dt * lb, state.q + dt * ub
+        for i, name in enumerate(names):
+            robot.set_joint_limits(name, float(lo[i]), float(hi[i]))
         try:
             self.solver.solve(True)
         except RuntimeError as exc:
@@ -166,10 +177,9 @@ class PlacoController(Controller):
         qdot = (robot.state.q[self._offsets] - state.q) / dt
         if not all_finite(qdot):
             return ControlResult(np.zeros(m.nq), "fallback: placo returned non-finite q")
-        lb, ub = self._bounds(state.q)
-        qdot = clip_into_new(qdot, lb, ub)
-        self._qdot_prev = qdot
-        return ControlResult(qdot, "solved")
+        sent = clip_into_new(qdot, lb, ub)
+        self._qdot_prev = sent
+        return ControlResult(sent, "solved", raw_qdot=qdot)
 
     def reset(self) -> None:
         """Forget the previous tick's q̇ (the far-target feed-forward's)."""

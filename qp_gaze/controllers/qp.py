@@ -19,8 +19,10 @@ compiled law; otherwise (a task in plain Python) on the numpy rows, said once in
 priority runs on the numpy rows. Both read the same laws.
 
 The returned q̇ is projected onto the bounds (a no-op up to the solver's tolerance), so no limit
-is ever crossed; when a solver fails, a damped pseudoinverse clipped to the bounds is sent and
-counted in :attr:`QpController.fallbacks`.
+is ever crossed; the solver's answer before that projection is returned too (``raw_qdot``: what
+the loop counts as asked past a limit). When a solver fails, a damped pseudoinverse clipped to
+the bounds is sent and counted in :attr:`QpController.fallbacks` (its raw answer is the
+unclipped pseudoinverse).
 """
 
 from __future__ import annotations
@@ -143,9 +145,11 @@ class QpController(Controller):
         except np.linalg.LinAlgError:
             exact = None
         if exact is not None and np.all(exact >= lb) and np.all(exact <= ub):
+            self._stage1_raw = exact
             return gaze.b, exact, 0
         H, g = _normal_equations([gaze], self.model.nq)
         qdot1 = self._stage1.solve(H + STAGE1_REGULARISATION * self._reg, g, lb, ub)
+        self._stage1_raw = qdot1.copy()
         # Clip so that stage 2 is exactly feasible (q̇₁ itself is a solution of it).
         qdot1 = np.clip(qdot1, lb, ub)
         return gaze.A @ qdot1, qdot1, self._stage1.iterations
@@ -209,14 +213,17 @@ class QpController(Controller):
         self.model.defer_update(q)
         if oc is not None:
             if flag == 0 and status == osqp_c.OSQP_SOLVED and finite:
-                res = ControlResult(k.qdot.copy(), "solved", int(iters))
+                # qdot: the kernel's clip of OSQP's x into the bounds; x: OSQP's own answer
+                res = ControlResult(k.qdot.copy(), "solved", int(iters),
+                                    raw_qdot=oc.x[:self.model.nq].copy())
             else:
                 why = (f"osqp exit flag {flag}" if flag else "non-finite solution" if
                        status == osqp_c.OSQP_SOLVED else
                        f"{oc.status_text(status)} (n={self.model.nq})")
                 res = self._fallback(k.J, k.b, k.lb, k.ub, NoSolutionFound("osqp", why))
         elif self._stage1 is None:
-            res = (ControlResult(k.qdot.copy(), "solved", code) if code >= 0 else
+            res = (ControlResult(clip_into_new(k.qdot, k.lb, k.ub), "solved", code,
+                                 raw_qdot=k.qdot.copy()) if code >= 0 else
                    self._fallback(k.J, k.b, k.lb, k.ub,
                                   NoSolutionFound("boxqp", _BOXQP_FAILURES[code])))
         else:
@@ -225,7 +232,7 @@ class QpController(Controller):
                 if not all_finite(qdot):
                     raise NoSolutionFound(self.solver, "non-finite solution")
                 res = ControlResult(clip_into_new(qdot, k.lb, k.ub), "solved",
-                                    self._stage1.iterations)
+                                    self._stage1.iterations, raw_qdot=qdot.copy())
             except Exception as exc:  # any solver fault (status, exception): the safe command
                 res = self._fallback(k.J, k.b, k.lb, k.ub, exc)
         res.solve_time_s = time.perf_counter() - start
@@ -265,7 +272,7 @@ class QpController(Controller):
                 raise NoSolutionFound(self.solver, "non-finite solution")
         except Exception as exc:  # any solver fault (status, exception): the safe command
             return self._fallback(gaze.A, gaze.b, lb, ub, exc)
-        return ControlResult(clip_into_new(qdot, lb, ub), "solved", iters)
+        return ControlResult(clip_into_new(qdot, lb, ub), "solved", iters, raw_qdot=qdot)
 
     def _fallback(self, J: np.ndarray, b: np.ndarray, lb: np.ndarray, ub: np.ndarray,
                   exc: Exception) -> ControlResult:
@@ -281,7 +288,7 @@ class QpController(Controller):
         if not np.all(np.isfinite(qdot)):
             qdot = np.zeros(self.model.nq)
         what = exc if isinstance(exc, NoSolutionFound) else f"{type(exc).__name__}: {exc}"
-        return ControlResult(np.clip(qdot, lb, ub), f"fallback: {what}")
+        return ControlResult(np.clip(qdot, lb, ub), f"fallback: {what}", raw_qdot=qdot)
 
     def _solve_strict(self, state: TickState) -> ControlResult:
         """Two stages (see the module docstring), on the plain rows (not the fast soft path)."""
@@ -298,9 +305,9 @@ class QpController(Controller):
                 # a first-order solver may not converge on; q̇₁ is gaze-optimal and safe, so
                 # the secondary tasks just sit this tick out.
                 self.stage2_skipped += 1
-                qdot = qdot1
+                qdot = self._stage1_raw
             if not np.all(np.isfinite(qdot)):
                 raise NoSolutionFound(self.solver, "non-finite solution")
         except Exception as exc:  # any solver fault (status, exception): send the safe command
             return self._fallback(gaze.A, gaze.b, lb, ub, exc)
-        return ControlResult(np.clip(qdot, lb, ub), "solved", iters)
+        return ControlResult(np.clip(qdot, lb, ub), "solved", iters, raw_qdot=qdot)

@@ -1,11 +1,21 @@
 """The velocity bounds every controller honours, and the loop's safety layer, compiled.
 
-    lb = clip((q_lo − q)/dt, −v, v),   ub = clip((q_hi − q)/dt, −v, v)
+    lb = max(clip((q_lo − q)/dt, −v, v), −v_brake(q − q_lo)),
+    ub = min(clip((q_hi − q)/dt, −v, v),  v_brake(q_hi − q))
 
-are the bounds on q̇ that keep q + q̇·dt inside the position limits and |q̇| ≤ v (if q is already
-outside a limit, they pull back at no more than v; lb ≤ ub always). The safety layer clips any
-controller's command into them and counts, on the way, the entries of q + q̇·dt that the command
-would have put further beyond a limit than q already is (more than ``tol``).
+are the bounds on q̇ that keep q + q̇·dt inside the position limits, |q̇| ≤ v, and the joint able
+to stop before each limit. The braking bound: a servo that decelerates at most at a [rad/s²]
+and takes up a velocity change τ_s [s] late (its response lag), commanded q̇ for one tick dt,
+travels v·τ + v²/(2a) before it stands still (τ = dt + τ_s); inside a margin m to the limit
+that is ≤ m for
+
+    v_brake(m) = √((a·τ)² + 2·a·m) − a·τ        (≈ √(2·a·m) far from the limit, ≤ m/τ near it)
+
+(a = inf: no braking bound, the virtual lengths). If q is already outside a limit (pushed there
+by a disturbance, a servo overshoot), the bounds pull back at no more than v; lb ≤ ub always.
+The safety layer clips any controller's command into them; :func:`count_beyond` counts the
+entries of q + q̇·dt that a command would put further beyond a limit than q already is (more
+than a tolerance).
 """
 
 from __future__ import annotations
@@ -17,12 +27,31 @@ from numba import njit
 
 
 @njit(cache=True)
+def braking_speed(margin: float, decel: float, tau: float) -> float:
+    """v_brake(margin) above [rad/s or m/s]: the fastest approach to a limit ``margin`` away
+    [rad or m] that a servo decelerating at ``decel`` with lag ``tau`` [s] stops inside it."""
+    if margin <= 0.0:
+        return 0.0
+    if not decel < math.inf:
+        return math.inf
+    at = decel * tau
+    return math.sqrt(at * at + 2.0 * decel * margin) - at
+
+
+@njit(cache=True)
 def velocity_bounds(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, vmax: np.ndarray,
-                    dt: float, lb: np.ndarray, ub: np.ndarray) -> None:
-    """lb, ub ← the bounds above, for q [rad or m], limits, v [rad/s or m/s] and dt [s]."""
+                    amax: np.ndarray, lag: np.ndarray, dt: float, lb: np.ndarray,
+                    ub: np.ndarray) -> None:
+    """lb, ub ← the bounds above, for q [rad or m], limits, v [rad/s or m/s], a [rad/s² or
+    m/s²], servo lags [s] and dt [s]."""
     for i in range(q.shape[0]):
-        lb[i] = min(max((lower[i] - q[i]) / dt, -vmax[i]), vmax[i])
-        ub[i] = min(max((upper[i] - q[i]) / dt, -vmax[i]), vmax[i])
+        lo = min(max((lower[i] - q[i]) / dt, -vmax[i]), vmax[i])
+        hi = min(max((upper[i] - q[i]) / dt, -vmax[i]), vmax[i])
+        tau = dt + lag[i]
+        lo = max(lo, -braking_speed(q[i] - lower[i], amax[i], tau))
+        hi = min(hi, braking_speed(upper[i] - q[i], amax[i], tau))
+        lb[i] = min(lo, hi)  # beyond one limit, the other's braking bound does not bind
+        ub[i] = hi
 
 
 @njit(cache=True)
@@ -31,31 +60,37 @@ def _beyond(q: float, lo: float, hi: float) -> float:
 
 
 @njit(cache=True)
+def count_beyond(q: np.ndarray, qdot: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                 dt: float, tol: float) -> int:
+    """Entries of q + q̇·dt beyond a limit by more than ``tol`` [rad or m] — or, for an entry
+    already beyond one, any further out than it is (pulling back is not a violation)."""
+    n = 0
+    for i in range(qdot.shape[0]):
+        excess = max(_beyond(q[i], lower[i], upper[i]), 0.0) + tol
+        if _beyond(q[i] + qdot[i] * dt, lower[i], upper[i]) > excess:
+            n += 1
+    return n
+
+
+@njit(cache=True)
 def safety_layer(q: np.ndarray, qdot: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                 vmax: np.ndarray, dt: float, n_joints: int, tol: float, lb: np.ndarray,
-                 ub: np.ndarray, out: np.ndarray) -> tuple[bool, int, int, float]:
+                 vmax: np.ndarray, amax: np.ndarray, lag: np.ndarray, dt: float, n_joints: int,
+                 lb: np.ndarray, ub: np.ndarray, out: np.ndarray) -> tuple[bool, float]:
     """out ← qdot clipped into the bounds (zeros if qdot is not finite); lb, ub ← the bounds.
 
-    Returns (qdot finite, entries qdot would have pushed beyond a limit, entries the clipped
-    command still pushes beyond one — 0 by construction, counted as a check —, the largest
-    excess of a head joint beyond its limit [rad or m], negative when inside)."""
+    Returns (qdot finite, the largest excess of a head joint beyond its limit [rad or m],
+    negative when inside). What a command asked and what was sent beyond a limit are counted
+    by the caller with :func:`count_beyond`, on the controller's raw answer and on the array
+    that goes to the robot."""
     n = q.shape[0]
     finite = True
     for i in range(n):
         finite = finite and math.isfinite(qdot[i])
-    velocity_bounds(q, lower, upper, vmax, dt, lb, ub)
-    asked, sent = 0, 0
+    velocity_bounds(q, lower, upper, vmax, amax, lag, dt, lb, ub)
     overshoot = -math.inf
     for i in range(n):
-        beyond = _beyond(q[i], lower[i], upper[i])
         if i < n_joints:
-            overshoot = max(overshoot, beyond)
-        excess = max(beyond, 0.0) + tol
+            overshoot = max(overshoot, _beyond(q[i], lower[i], upper[i]))
         v = qdot[i] if finite else 0.0
-        if _beyond(q[i] + v * dt, lower[i], upper[i]) > excess:
-            asked += 1
-        v = min(max(v, lb[i]), ub[i])
-        if _beyond(q[i] + v * dt, lower[i], upper[i]) > excess:
-            sent += 1
-        out[i] = v
-    return finite, asked, sent, overshoot
+        out[i] = min(max(v, lb[i]), ub[i])
+    return finite, overshoot

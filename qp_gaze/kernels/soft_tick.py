@@ -12,7 +12,7 @@ in the task set's order, and sums what they give by row shape, without knowing t
 pulled-back task's A and b, :func:`qp_gaze.tasks.gaze.pull_back_rows`, right after its law)
     H = w_g·JᵀJ + Σ_joint wᵢSᵢᵀSᵢ + Σ_point wᵢJᵢᵀJᵢ + λ·diag(W),
     g = −w_g·Jᵀb − Σ_joint wᵢSᵢᵀbᵢ − Σ_point wᵢJᵢᵀbᵢ,
-    lb = clip((q_lo − q)/dt, −v, v) ∩ bounds tasks,  ub likewise          (kernels.safety)
+    lb, ub = the velocity, position and braking bounds ∩ bounds tasks    (kernels.safety)
 
 — the same problem as the numpy path (TaskSet.primary_rows + secondary_rows, which call the same
 laws), to 1e-13 on the recorded runs of tests/test_fast_paths.py. Parameters are read from the
@@ -67,7 +67,7 @@ _WPOSE, _WS, _WX, _WJ, _WB, _WBS, _WH, _WG, _WBND, _WQD, _WPX, _WWORK = range(15
 _KP = 27  # where the gaze task's kp sits in P (its pull-back beyond reach), −1: no gaze task
 _HEADER = 28
 _LAYOUT = 12  # ints per task: code, shape, p0, p1, cf0, cf1, ci0, ci1, f0, f1, weight, j0
-N_CONST = 5  # rows of the joint constants: lower, upper, v_max, λ·W, rest
+N_CONST = 7  # rows of the joint constants: lower, upper, v_max, λ·W, rest, a_max, lag
 
 
 @njit(cache=True)
@@ -128,7 +128,8 @@ def prepare(q, r, rdot, t, dt, ki, kf, ws) -> int:
         s[S_R + a] = r[a]
         s[S_RDOT + a] = rdot[a]
     tips_jacobian(q, rows_f, rows_i, pose, x, J)
-    velocity_bounds(q, const[0], const[1], const[2], dt, bounds[0], bounds[1])
+    velocity_bounds(q, const[0], const[1], const[2], const[5], const[6], dt, bounds[0],
+                    bounds[1])
     return 0
 
 
@@ -241,8 +242,6 @@ def assemble_and_solve(q, r, rdot, t, dt, P, ki, kf, ws, max_iter):
         return mask, 0
     (_, _, _, _, state, _, _, _, _, _, _, _, _, _, H, g, bounds, qdot, _, work) = views(ki, kf, ws)
     code = solve_box_qp(H, g, bounds[0], bounds[1], qdot, work, state, max_iter)
-    for i in range(qdot.shape[0]):
-        qdot[i] = min(max(qdot[i], bounds[0, i]), bounds[1, i])
     return 0, code
 
 
@@ -398,7 +397,7 @@ class SoftTick:
         self.chain = Chain.from_pinocchio(model.pin_model, columns, ids)
         n_rows, nf, m = self.chain.rows_f.shape[0], len(frames), 3 * len(model.eyes)
         const = np.array([model.lower, model.upper, model.velocity_limit, damping * W,
-                          model.rest], dtype=float)
+                          model.rest, model.deceleration_limit, model.servo_lag], dtype=float)
         ki = np.zeros(_HEADER, np.int64)
         ki[[_N, _NROWS, _NF, _M, _NT, _NFF, _MAXROWS]] = (n, n_rows, nf, m, len(order),
                                                           len(tasks.feedforward), max_rows)
@@ -460,7 +459,8 @@ class SoftTick:
 
     def solve(self, q: np.ndarray, r: np.ndarray, rdot: np.ndarray, t: float,
               max_iter: int) -> tuple[int, int]:
-        """Build and solve with the compiled box QP; returns (mask, iterations or code < 0)."""
+        """Build and solve with the compiled box QP; returns (mask, iterations or code < 0);
+        qdot ← its answer, unclipped (the caller clips it into lb, ub)."""
         return self._module.assemble_and_solve(q, r, rdot, t, self.dt, self.P, self.ki, self.kf,
                                                self.ws, max_iter)
 

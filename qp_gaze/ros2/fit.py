@@ -64,15 +64,16 @@ class RobotClockScenario:
 def warm_up(system: Any) -> None:
     """Compile what the first tick would compile (numba: the controller's kernels, the safety
     layer; seconds) before the robot's clock matters; the controller is reset after."""
-    from qp_gaze.kernels.safety import safety_layer
+    from qp_gaze.kernels.safety import count_beyond, safety_layer
     from qp_gaze.loop import VIOLATION_TOL
 
     m, q = system.model, system.q0.copy()
     system.controller.step(q, system.perception.rest_point, np.zeros(3), 0.0)
     system.controller.reset()
     dt = 1.0 / system.cfg.controller.rate_hz
-    safety_layer(q, np.zeros(m.nq), m.lower, m.upper, m.velocity_limit, dt, m.n_joints,
-                 VIOLATION_TOL, *np.empty((3, m.nq)))
+    safety_layer(q, np.zeros(m.nq), m.lower, m.upper, m.velocity_limit, m.deceleration_limit,
+                 m.servo_lag, dt, m.n_joints, *np.empty((3, m.nq)))
+    count_beyond(q, np.zeros(m.nq), m.lower, m.upper, dt, VIOLATION_TOL)
 
 
 def connect(system: Any) -> Ros2Robot:
