@@ -124,7 +124,7 @@ class Loop:
         self._next_vision = 0.0
         self.estimate = None  # the perception's latest Estimate
         self._lb, self._ub = np.empty(m.nq), np.empty(m.nq)  # this tick's bounds on q̇
-        self._qdot = np.empty(m.nq)
+        self._qdot = np.zeros(m.nq)  # this tick's command; the last one sent between ticks
         true_intr = getattr(system.sim, "camera_intrinsics", None)  # MuJoCo: what it renders
         self._true_intrinsics = {c: true_intr(c) if true_intr is not None else m.cameras[c]
                                  for c in self.cameras}
@@ -197,7 +197,7 @@ class Loop:
         # wherever it is kept)
         finite, overshoot = safety_layer(  # the controllers' bounds
             self.q, np.asarray(res.qdot, float), m.lower, m.upper, m.velocity_limit,
-            m.deceleration_limit, m.servo_lag, self.dt, n, lb, ub, qdot)
+            m.deceleration_limit, m.servo_lag, self.dt, n, qdot, lb, ub, qdot)
         asked = np.asarray(res.asked, float)
         violations = (count_beyond(self.q, asked, m.lower, m.upper, self.dt, ASKED_TOL)
                       if _all_finite(asked, asked) else 0)

@@ -55,6 +55,22 @@ def velocity_bounds(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, vmax: n
 
 
 @njit(cache=True)
+def rate_window(prev: np.ndarray, amax: np.ndarray, dt: float, lb: np.ndarray,
+                ub: np.ndarray) -> None:
+    """lb, ub ← [prev − a·dt, prev + a·dt] clipped into [lb, ub]: the command may change by at
+    most a·dt a tick from the previous one, ``prev`` [rad/s or m/s] (a servo whose set-point
+    runs ahead of a joint it cannot accelerate as fast winds up, and then overshoots its
+    command, its speed limit and the braking bound), unless the position and braking bounds
+    need more — they win (the window is clipped into them, so lb ≤ ub stays)."""
+    for i in range(lb.shape[0]):
+        if amax[i] < math.inf:
+            lo, hi = lb[i], ub[i]
+            step = amax[i] * dt
+            lb[i] = min(max(prev[i] - step, lo), hi)
+            ub[i] = min(max(prev[i] + step, lo), hi)
+
+
+@njit(cache=True)
 def _beyond(q: float, lo: float, hi: float) -> float:
     return max(lo - q, q - hi)
 
@@ -75,8 +91,10 @@ def count_beyond(q: np.ndarray, qdot: np.ndarray, lower: np.ndarray, upper: np.n
 @njit(cache=True)
 def safety_layer(q: np.ndarray, qdot: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                  vmax: np.ndarray, amax: np.ndarray, lag: np.ndarray, dt: float, n_joints: int,
-                 lb: np.ndarray, ub: np.ndarray, out: np.ndarray) -> tuple[bool, float]:
-    """out ← qdot clipped into the bounds (zeros if qdot is not finite); lb, ub ← the bounds.
+                 prev: np.ndarray, lb: np.ndarray, ub: np.ndarray, out: np.ndarray
+                 ) -> tuple[bool, float]:
+    """out ← qdot clipped into the bounds and the rate window around the previous command
+    ``prev`` (:func:`rate_window`; zeros, inside them, if qdot is not finite); lb, ub ← them.
 
     Returns (qdot finite, the largest excess of a head joint beyond its limit [rad or m],
     negative when inside). What a command asked and what was sent beyond a limit are counted
@@ -87,6 +105,7 @@ def safety_layer(q: np.ndarray, qdot: np.ndarray, lower: np.ndarray, upper: np.n
     for i in range(n):
         finite = finite and math.isfinite(qdot[i])
     velocity_bounds(q, lower, upper, vmax, amax, lag, dt, lb, ub)
+    rate_window(prev, amax, dt, lb, ub)
     overshoot = -math.inf
     for i in range(n):
         if i < n_joints:
