@@ -211,3 +211,40 @@ def test_compiled_osqp_tick_after_reset_is_a_fresh_controller():
     for k in range(5):
         a, b = c.step(s.q0, r, rdot, 0.01 * k), fresh.step(s.q0, r, rdot, 0.01 * k)
         assert a.ok and np.array_equal(a.qdot, b.qdot)
+
+
+@pytest.mark.parametrize("solver", ["osqp", "daqp", "proxsuite", "boxqp"])
+def test_the_soft_qps_own_constraints_put_its_answer_at_a_bound(solver):
+    """Where a bound binds, the soft QP's raw answer (before any clipping) is the solver's
+    constrained optimum: inside the bounds, and as good as the exact box-QP solution — not the
+    unconstrained optimum projected onto the bounds, which is worse (a QP solved with loose
+    bounds and clipped afterwards fails here)."""
+    from qp_gaze.kernels.box_qp import solve_box_qp
+
+    s = make_system(TASKS / "joint_limits.yaml", [*KINEMATIC, f"controller.qp.solver={solver}"],
+                    mode="qp")
+    c, m = s.controller, s.model
+    rng = np.random.default_rng(8)
+    binding = 0
+    for _ in range(40):
+        q = m.random_configuration(rng, margin=0.0)
+        r = m.tips()[:3] + rng.uniform([0.3, -2.0, -2.0], [1.0, 2.0, 2.0])
+        res = c.step(q, r, np.zeros(3), 0.0)
+        assert res.ok and res.raw_qdot is not None
+        k = c._tick
+        H, g, lb, ub = k.H.copy(), k.g.copy(), k.lb.copy(), k.ub.copy()
+        exact = np.empty(m.nq)
+        assert solve_box_qp(H, g, lb, ub, exact, np.empty((m.nq + 2, m.nq)),
+                            np.empty(m.nq, np.int64), 100) >= 0
+
+        def f(x, H=H, g=g):
+            return 0.5 * x @ H @ x + g @ x
+
+        projected = np.clip(np.linalg.solve(H, -g), lb, ub)
+        raw = res.raw_qdot
+        assert np.all(raw >= lb - 1e-6) and np.all(raw <= ub + 1e-6)
+        scale = abs(f(exact)) + 1e-12
+        assert f(raw) - f(exact) <= 1e-6 * scale + 1e-9
+        if f(projected) - f(exact) > 1e-3 * scale:  # a bound binds and couples the joints
+            binding += 1
+    assert binding >= 10

@@ -305,3 +305,55 @@ def test_check_mode_detects_stale_file(generator, tmp_path, monkeypatch):
     monkeypatch.setattr(generator, "generated_files", lambda: {fake: files[first]})
     assert generator.stale_files() == [fake]
     assert generator.main(["--check"]) == 1
+
+
+def _robot_yaml(name: str) -> dict:
+    import yaml
+
+    return yaml.safe_load((ROBOTS_DIR / name / "qp_gaze.yaml").read_text(encoding="utf-8"))
+
+
+def test_qp_gaze_yaml_intrinsics_are_the_mjcf_cameras(models):
+    """Each camera of qp_gaze.yaml is the MJCF camera: fy = (h/2)/tan(fovy/2), square pixels,
+    the principal point in the middle, the MJCF's resolution."""
+    cams = _robot_yaml(models.name)["cameras"]
+    assert sorted(cams) == sorted(CAMERAS[models.name])
+    for name, c in cams.items():
+        cam = models.mj.camera(name)
+        w, h = (int(x) for x in models.mj.cam_resolution[cam.id])
+        fy = (h / 2) / math.tan(math.radians(float(cam.fovy[0])) / 2)
+        assert (c["width"], c["height"]) == (w, h), name
+        assert c["fy"] == pytest.approx(fy, rel=1e-12) and c["fx"] == c["fy"], name
+        assert (c["cx"], c["cy"]) == (w / 2, h / 2), name
+
+
+def test_qp_gaze_yaml_servo_figures_are_the_mjcf_servos(models):
+    """The braking deceleration of qp_gaze.yaml is what the MJCF's effort limit gives at the
+    joint's largest inertia (searched here over other configurations than the generator's, so
+    the yaml may be above this search's figure by no more than the search misses), and the
+    servo lag is (kv + damping)/kp of the MJCF's actuators: both rounded to the safe side."""
+    robot = _robot_yaml(models.name)
+    m, d = models.mj, models.mdata
+    rng = np.random.default_rng(11)
+    M = np.zeros((m.nv, m.nv))
+    m_max = np.zeros(m.nv)
+    ranged = [m.joint(j).id for j in JOINTS[models.name]]
+    for _ in range(N_SAMPLES):
+        d.qpos[:] = m.qpos0
+        for j in ranged:
+            d.qpos[m.jnt_qposadr[j]] = rng.uniform(*m.jnt_range[j])
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, M)
+        m_max = np.maximum(m_max, np.diag(M))
+    assert sorted(robot["deceleration_rad_s2"]) == sorted(JOINTS[models.name])
+    assert sorted(robot["servo_lag_s"]) == sorted(JOINTS[models.name])
+    for name in JOINTS[models.name]:
+        j = m.joint(name)
+        dof = int(j.dofadr[0])
+        effort = float(m.jnt_actfrcrange[j.id, 1])
+        a = effort / m_max[dof]
+        assert a / 1.02 <= robot["deceleration_rad_s2"][name] <= a, name
+        kp = float(m.actuator(f"{name}_pos").gainprm[0])
+        kv = float(m.actuator(f"{name}_vel").gainprm[0])
+        lag = (kv + float(m.dof_damping[dof])) / kp
+        assert lag * (1 - 1e-12) <= robot["servo_lag_s"][name] <= lag * 1.01, name
