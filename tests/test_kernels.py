@@ -101,14 +101,15 @@ def test_safety_layer_clips_and_counts_like_the_numpy_rule():
     amax[7:] = np.inf  # the virtual lengths: no braking bound
     lag = rng.uniform(0.0, 0.05, n)
     lb, ub, out = np.empty(n), np.empty(n), np.empty(n)
-    asked_total = braked = 0
+    asked_total = braked = windowed = 0
+    prev = np.zeros(n)
     for k in range(500):
         q = rng.uniform(lower - 0.05, upper + 0.05)  # sometimes beyond a limit already
         qdot = rng.normal(0, 4.0, n)
         if k % 50 == 0:
             qdot[3] = np.nan
-        finite, overshoot = safety_layer(q, qdot, lower, upper, vmax, amax, lag, dt, 7, lb, ub,
-                                         out)
+        finite, overshoot = safety_layer(q, qdot, lower, upper, vmax, amax, lag, dt, 7, prev,
+                                         lb, ub, out)
         tau = dt + lag
         with np.errstate(invalid="ignore"):
             brake_hi = np.where(upper > q, np.sqrt((amax * tau) ** 2 + 2 * amax *
@@ -120,6 +121,11 @@ def test_safety_layer_clips_and_counts_like_the_numpy_rule():
         ref_lb = np.minimum(np.maximum(np.clip((lower - q) / dt, -vmax, vmax), -brake_lo),
                             ref_ub)
         braked += int(np.count_nonzero(brake_hi < np.clip((upper - q) / dt, -vmax, vmax)))
+        step = np.where(np.isfinite(amax), amax * dt, np.inf)
+        lo_w = np.where(np.isfinite(amax), np.clip(prev - step, ref_lb, ref_ub), ref_lb)
+        hi_w = np.where(np.isfinite(amax), np.clip(prev + step, ref_lb, ref_ub), ref_ub)
+        windowed += int(np.count_nonzero((lo_w > ref_lb) | (hi_w < ref_ub)))
+        ref_lb, ref_ub = lo_w, hi_w
         cmd = np.zeros(n) if not np.all(np.isfinite(qdot)) else qdot
         beyond = np.maximum(lower - q, q - upper)
         excess = np.maximum(beyond, 0.0) + tol
@@ -137,8 +143,10 @@ def test_safety_layer_clips_and_counts_like_the_numpy_rule():
         assert asked == count(cmd) and count_beyond(q, out, lower, upper, dt, tol) == 0
         assert overshoot == beyond[:7].max()
         asked_total += asked
+        prev = out.copy()
     assert asked_total > 100
     assert braked > 100  # the braking bound did bind
+    assert windowed > 100  # and the rate window
 
 
 def test_a_servo_braking_at_its_bound_stops_inside_the_limit():

@@ -15,11 +15,11 @@ def test_one_minute_soak_is_safe(mode):
     assert r["ticks"] == 6000
     assert r["nan"] == 0 and r["nonfinite_estimates"] == 0
     assert r["sent_beyond_limits"] == 0  # nothing sent past a limit by > 1e-9
-    assert r["max_measured_overshoot_rad"] < 0.05
+    assert r["max_measured_overshoot_rad"] <= 1e-3  # the joints stop at their limits
     assert r["memory_growth_mb"] < 10
     assert r["lost_ticks"] > 0  # the hostile targets did make it lose the target
     if mode != "pinv":
-        assert r["asked_beyond_limits"] == 0  # qp and placo respect the limits themselves
+        assert r["asked_beyond_limits"] == 0  # their solvers' raw answers respect the limits
 
 
 def test_soak_cli_writes_json(tmp_path, capsys):
