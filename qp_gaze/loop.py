@@ -96,6 +96,9 @@ class LoopStats:
     fallbacks: int = 0  # ticks the controller sent its safe fallback
     lost_ticks: int = 0  # ticks spent returning to rest (target lost)
     max_overshoot: float = 0.0  # largest measured q beyond a limit [rad or m]
+    # entries of the command the safety layer's rate window changed (inside every other bound,
+    # but more than a·dt from the last command sent)
+    rate_limited: int = 0
     fallback_reasons: dict[str, int] = field(default_factory=dict)  # status → ticks
 
 
@@ -195,7 +198,7 @@ class Loop:
         # non-finite command becomes zeros. It counts what the command asked beyond a limit.
         lb, ub, qdot = self._lb, self._ub, self._qdot  # qdot: this tick's command (copied
         # wherever it is kept)
-        finite, overshoot = safety_layer(  # the controllers' bounds
+        finite, overshoot, rate_limited = safety_layer(  # the controllers' bounds
             self.q, np.asarray(res.qdot, float), m.lower, m.upper, m.velocity_limit,
             m.deceleration_limit, m.servo_lag, self.dt, n, qdot, lb, ub, qdot)
         asked = np.asarray(res.asked, float)
@@ -212,6 +215,7 @@ class Loop:
         self.stats.sent_beyond_limits += count_beyond(self.q, qdot, m.lower, m.upper, self.dt,
                                                       VIOLATION_TOL)
         self.stats.max_overshoot = max(self.stats.max_overshoot, overshoot)
+        self.stats.rate_limited += rate_limited
         self.stats.ticks += 1
         self.behaviour.after(t, self.q, qdot, est.status, res.status)
         if self.keep_log:

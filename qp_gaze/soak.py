@@ -3,11 +3,25 @@
 Each controller (qp, pinv, placo) runs the MuJoCo closed loop with nodding as a secondary task,
 projected wide-stereo perception with pixel noise, and a seeded random target that hops every
 ``hop_s`` seconds: mostly to reachable points in front (0.3–4 m), and also behind the head,
-inside it (Gaussian, σ 3 cm, around the eyes' midpoint), 100 m away, or 2 m in one tick. It
-reports NaNs (must be 0), commands sent beyond a limit by > 1e-9 (must be 0), those the
-controller asked beyond one, the largest measured overshoot, solver fallbacks
-and the growth of the process's memory after warm-up (must stay < 10 MB). The loop keeps only
-counters (no log), so memory is constant by construction unless something leaks.
+inside it (Gaussian, σ 3 cm, around the eyes' midpoint), 100 m away, or 2 m in one tick. The loop
+keeps only counters (no log), so memory is constant by construction unless something leaks. What
+each column measures:
+
+- NaN: non-finite commands from the controller (replaced by 0) plus non-finite measured q — 0.
+- sent past a limit: entries of the array handed to ``sim.step`` (after the safety layer and the
+  disturbance, if any) that would put q + q̇·dt beyond a position limit by > 1e-9 — must be 0;
+  the tests check the same on what the sim and MuJoCo's ctrl/act actually get (a spy), as this
+  counter is computed by the loop itself.
+- asked past a limit: entries of the controller's *raw* answer (its solver's, before the
+  controller's own clipping: ``ControlResult.raw_qdot``) that would put q + q̇·dt beyond a position
+  limit by > 1e-6 (the solvers' tolerance): 0 means the QP's or placo's own constraints held;
+  pinv has none, so its count is what the safety layer had to clip.
+- rate-limited: command entries the safety layer's rate window changed (inside every other bound
+  but more than a·dt from the last command sent: see :mod:`qp_gaze.kernels.safety`).
+- max measured overshoot: the largest excess of a *measured* joint (MuJoCo's) beyond its limit —
+  the servo's, not the command's.
+- fallbacks, lost ticks: solver fallbacks sent, ticks spent returning to rest (target lost).
+- memory growth: of the process after warm-up (must stay < 10 MB).
 """
 
 from __future__ import annotations
@@ -105,6 +119,7 @@ def soak_one(mode: str, sim_s: float, seed: int = 0, hop_s: float = 2.0,
         "nonfinite_estimates": st.nonfinite_estimates,
         "asked_beyond_limits": st.limit_violations,
         "sent_beyond_limits": st.sent_beyond_limits,
+        "rate_limited": st.rate_limited,
         "max_measured_overshoot_rad": st.max_overshoot,
         "solver_fallbacks": st.fallbacks,
         "fallback_reasons": st.fallback_reasons,
@@ -130,12 +145,13 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(r), flush=True)
     ok = all(r["nan"] == 0 and r["sent_beyond_limits"] == 0 and r["memory_growth_mb"] < 10
              for r in results)
-    print("| mode | sim [h] | RTF | NaN | sent past a limit | asked past a limit | max measured "
-          "overshoot [rad] | fallbacks | lost ticks | memory growth [MB] |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| mode | sim [h] | RTF | NaN | sent past a limit | asked past a limit | rate-limited | "
+          "max measured overshoot [rad] | fallbacks | lost ticks | memory growth [MB] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in results:
         print(f"| {r['mode']} | {r['sim_s'] / 3600:.3g} | {r['real_time_factor']:.1f} | "
               f"{r['nan']} | {r['sent_beyond_limits']} | {r['asked_beyond_limits']} | "
+              f"{r['rate_limited']} | "
               f"{r['max_measured_overshoot_rad']:.2g} | {r['solver_fallbacks']} | "
               f"{r['lost_ticks']} | {r['memory_growth_mb']:.1f} |")
     if args.json:

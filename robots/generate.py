@@ -706,7 +706,7 @@ def write_qp_gaze(robot: Robot, mjcf: str) -> str:
     """qp_gaze.yaml: the robot's hand-written lines, then its cameras' intrinsics and its
     servo figures, written from the spec and the MJCF."""
     width = max(len(c.link) for c in robot.cameras) + 1
-    out = list(robot.qp_gaze) + ["cameras:"]
+    out = [*robot.qp_gaze, "cameras:"]
     for c in sorted(robot.cameras, key=lambda c: (c.link.split("_")[-1] != "narrow", c.link)):
         out.append(f"  {c.link + ':':<{width}} {{width: {c.width}, height: {c.height}, "
                    f"fx: {c.fx!r}, fy: {c.fx!r}, cx: {c.width / 2!r}, cy: {c.height / 2!r}}}")

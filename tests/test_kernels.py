@@ -108,8 +108,8 @@ def test_safety_layer_clips_and_counts_like_the_numpy_rule():
         qdot = rng.normal(0, 4.0, n)
         if k % 50 == 0:
             qdot[3] = np.nan
-        finite, overshoot = safety_layer(q, qdot, lower, upper, vmax, amax, lag, dt, 7, prev,
-                                         lb, ub, out)
+        finite, overshoot, limited = safety_layer(q, qdot, lower, upper, vmax, amax, lag, dt,
+                                                  7, prev, lb, ub, out)
         tau = dt + lag
         with np.errstate(invalid="ignore"):
             brake_hi = np.where(upper > q, np.sqrt((amax * tau) ** 2 + 2 * amax *
@@ -125,6 +125,7 @@ def test_safety_layer_clips_and_counts_like_the_numpy_rule():
         lo_w = np.where(np.isfinite(amax), np.clip(prev - step, ref_lb, ref_ub), ref_lb)
         hi_w = np.where(np.isfinite(amax), np.clip(prev + step, ref_lb, ref_ub), ref_ub)
         windowed += int(np.count_nonzero((lo_w > ref_lb) | (hi_w < ref_ub)))
+        ub_pos = ref_ub
         ref_lb, ref_ub = lo_w, hi_w
         cmd = np.zeros(n) if not np.all(np.isfinite(qdot)) else qdot
         beyond = np.maximum(lower - q, q - upper)
@@ -139,6 +140,9 @@ def test_safety_layer_clips_and_counts_like_the_numpy_rule():
         np.testing.assert_allclose(ub, ref_ub, rtol=1e-12, atol=1e-12)
         assert np.all(lb <= ub)
         np.testing.assert_array_equal(out, np.clip(cmd, lb, ub))
+        inside = np.clip(cmd, np.minimum(np.maximum(np.clip((lower - q) / dt, -vmax, vmax),
+                                                    -brake_lo), ub_pos), ub_pos)
+        assert limited == int(np.count_nonzero(out != inside))
         asked = count_beyond(q, cmd, lower, upper, dt, tol)
         assert asked == count(cmd) and count_beyond(q, out, lower, upper, dt, tol) == 0
         assert overshoot == beyond[:7].max()

@@ -296,7 +296,7 @@ class QpController(Controller):
         gaze = self.tasks.primary_rows(self.model, state)
         secondary = self.tasks.secondary_rows(self.model, state)
         try:
-            d, qdot1, iters = self._gaze_optimum(gaze, lb, ub)
+            d, _, iters = self._gaze_optimum(gaze, lb, ub)
             try:
                 qdot = self._secondary_in_nullspace(gaze.A, d, secondary, lb, ub)
                 iters += self._stage2.iterations if self._stage2 else 0

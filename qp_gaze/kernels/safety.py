@@ -55,19 +55,25 @@ def velocity_bounds(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, vmax: n
 
 
 @njit(cache=True)
+def window(prev: float, amax: float, dt: float, lo: float, hi: float) -> tuple[float, float]:
+    """[prev − a·dt, prev + a·dt] clipped into [lo, hi]: the command may change by at most
+    a·dt a tick from the previous one, ``prev`` [rad/s or m/s] (a servo whose set-point runs
+    ahead of a joint it cannot accelerate as fast winds up, and the joint then overshoots its
+    command, its speed limit and the braking bound), unless the position and braking bounds
+    [lo, hi] need more — they win (the window is clipped into them, so lo ≤ hi stays).
+    a = inf: no window."""
+    if not amax < math.inf:
+        return lo, hi
+    step = amax * dt
+    return min(max(prev - step, lo), hi), min(max(prev + step, lo), hi)
+
+
+@njit(cache=True)
 def rate_window(prev: np.ndarray, amax: np.ndarray, dt: float, lb: np.ndarray,
                 ub: np.ndarray) -> None:
-    """lb, ub ← [prev − a·dt, prev + a·dt] clipped into [lb, ub]: the command may change by at
-    most a·dt a tick from the previous one, ``prev`` [rad/s or m/s] (a servo whose set-point
-    runs ahead of a joint it cannot accelerate as fast winds up, and then overshoots its
-    command, its speed limit and the braking bound), unless the position and braking bounds
-    need more — they win (the window is clipped into them, so lb ≤ ub stays)."""
+    """lb, ub ← :func:`window` of each entry around the previous command ``prev``."""
     for i in range(lb.shape[0]):
-        if amax[i] < math.inf:
-            lo, hi = lb[i], ub[i]
-            step = amax[i] * dt
-            lb[i] = min(max(prev[i] - step, lo), hi)
-            ub[i] = min(max(prev[i] + step, lo), hi)
+        lb[i], ub[i] = window(prev[i], amax[i], dt, lb[i], ub[i])
 
 
 @njit(cache=True)
@@ -92,24 +98,31 @@ def count_beyond(q: np.ndarray, qdot: np.ndarray, lower: np.ndarray, upper: np.n
 def safety_layer(q: np.ndarray, qdot: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                  vmax: np.ndarray, amax: np.ndarray, lag: np.ndarray, dt: float, n_joints: int,
                  prev: np.ndarray, lb: np.ndarray, ub: np.ndarray, out: np.ndarray
-                 ) -> tuple[bool, float]:
+                 ) -> tuple[bool, float, int]:
     """out ← qdot clipped into the bounds and the rate window around the previous command
-    ``prev`` (:func:`rate_window`; zeros, inside them, if qdot is not finite); lb, ub ← them.
+    ``prev`` (:func:`window`; zeros, inside them, if qdot is not finite); lb, ub ← them.
+    ``prev`` may be ``out`` itself (it is read before out is written).
 
     Returns (qdot finite, the largest excess of a head joint beyond its limit [rad or m],
-    negative when inside). What a command asked and what was sent beyond a limit are counted
-    by the caller with :func:`count_beyond`, on the controller's raw answer and on the array
-    that goes to the robot."""
+    negative when inside, the entries the rate window changed: inside the velocity, position
+    and braking bounds but too far from the previous command). What a command asked and what
+    was sent beyond a limit are counted by the caller with :func:`count_beyond`, on the
+    controller's raw answer and on the array that goes to the robot."""
     n = q.shape[0]
     finite = True
     for i in range(n):
         finite = finite and math.isfinite(qdot[i])
     velocity_bounds(q, lower, upper, vmax, amax, lag, dt, lb, ub)
-    rate_window(prev, amax, dt, lb, ub)
     overshoot = -math.inf
+    limited = 0
     for i in range(n):
         if i < n_joints:
             overshoot = max(overshoot, _beyond(q[i], lower[i], upper[i]))
-        v = qdot[i] if finite else 0.0
-        out[i] = min(max(v, lb[i]), ub[i])
-    return finite, overshoot
+        v = min(max(qdot[i] if finite else 0.0, lb[i]), ub[i])
+        # prev[i] is read before out[i] is written (prev may be out)
+        lb[i], ub[i] = window(prev[i], amax[i], dt, lb[i], ub[i])
+        w = min(max(v, lb[i]), ub[i])
+        if w != v:
+            limited += 1
+        out[i] = w
+    return finite, overshoot, limited
