@@ -211,6 +211,7 @@ class Loop:
             i = self._nod_index
             # the disturbance obeys the same safety layer (it drives a real joint)
             qdot[i] = min(max(nod.velocity(self.q[i], t), lb[i]), ub[i])
+        s.controller.set_last_command(qdot)  # its next bounds: the same rate window
         self.stats.limit_violations += violations
         self.stats.sent_beyond_limits += count_beyond(self.q, qdot, m.lower, m.upper, self.dt,
                                                       VIOLATION_TOL)

@@ -8,9 +8,9 @@ Each robot is a tree of links made of primitive shapes (box / cylinder / sphere)
 spec produces ``head.urdf`` (ROS / pinocchio), ``head.xml`` (the MuJoCo robot) and
 ``scene.xml`` (floor, lights, skybox, a red mocap ``target``, an occluder and the chessboard of
 ``qp-gaze calibrate``, whose texture ``calibration_board.png`` it writes too) and qp_gaze's
-robot file ``qp_gaze.yaml``, whose cameras' intrinsics and servo figures (the braking
-deceleration each servo's effort limit gives at the joint's largest inertia, and the servo's
-response lag) it computes from the MJCF with MuJoCo (:func:`servo_figures`). Masses and
+robot file ``qp_gaze.yaml``, whose cameras' intrinsics and servo figures (the deceleration
+every servo's effort limit can give at once, and the servos' response lag) it computes from the
+MJCF with MuJoCo (:func:`servo_figures`). Masses and
 inertias are computed here from the shapes and their densities; every number is written with
 ``repr`` precision, so the URDF and the MJCF describe the same kinematics to ~1e-16.
 
@@ -668,33 +668,40 @@ def _round(x: float, up: bool) -> float:
 def servo_figures(mjcf: str) -> dict[str, tuple[float, float]]:
     """joint → (braking deceleration [rad/s² or m/s²], servo lag [s]) of an MJCF robot.
 
-    The deceleration is what the joint's effort limit (``actuatorfrcrange``, which caps the
-    sum of its servos' forces) gives at its largest inertia M_jj (the joint-space inertia,
-    rotor armature included, over SERVO_SAMPLES random configurations), rounded down: gravity is
-    compensated (``gravcomp``) and the joint's damping only helps braking. The lag is the PD
-    servo's time constant (kv + damping)/kp [s], rounded up: the time its force takes to take up
-    a velocity change (from the position error it needs), on top of the control tick."""
+    The deceleration a is what every joint's servo can give *at once*, whatever the others do:
+    a joint's effort limit (``actuatorfrcrange``, which caps the sum of its servos' forces)
+    less its damping force at full speed, e_i = f_i − d_i·v_i, must cover
+    Σ_j |M_ij(q)|·a_j — its own inertia (rotor armature included) and the coupling torques of
+    the others accelerating at their a_j, with the worst signs — in every configuration
+    (SERVO_SAMPLES random ones). a is the single-joint figure e_i / max_q M_ii scaled by the one
+    factor that makes every joint meet that, rounded down; gravity is compensated
+    (``gravcomp``). The lag is the PD servo's time constant (kv + damping)/kp [s], rounded up:
+    the time its force takes to take up a velocity change (from the position error it needs),
+    on top of the control tick."""
     import mujoco
 
     m = mujoco.MjModel.from_xml_string(mjcf)
     d = mujoco.MjData(m)
     rng = np.random.default_rng(0)
+    dof = m.jnt_dofadr.copy()
     M = np.zeros((m.nv, m.nv))
-    m_max = np.zeros(m.nv)
-    for _ in range(SERVO_SAMPLES):
+    inertia = np.empty((SERVO_SAMPLES, m.njnt, m.njnt))
+    for k in range(SERVO_SAMPLES):
         d.qpos[m.jnt_qposadr] = rng.uniform(m.jnt_range[:, 0], m.jnt_range[:, 1])
         mujoco.mj_forward(m, d)
         mujoco.mj_fullM(m, d, M)
-        m_max = np.maximum(m_max, np.diag(M))
+        inertia[k] = np.abs(M[np.ix_(dof, dof)])
+    names = [m.joint(j).name for j in range(m.njnt)]
+    speed = np.array([m.actuator(f"{n}_vel").ctrlrange[1] for n in names])
+    effort = m.jnt_actfrcrange[:, 1] - m.dof_damping[dof] * speed
+    single = effort / inertia[:, range(m.njnt), range(m.njnt)].max(axis=0)
+    scale = float(np.min(effort / (inertia @ single).max(axis=0)))
     out = {}
-    for j in range(m.njnt):
-        name = m.joint(j).name
-        dof = int(m.jnt_dofadr[j])
+    for j, name in enumerate(names):
         kp = float(m.actuator(f"{name}_pos").gainprm[0])
         kv = float(m.actuator(f"{name}_vel").gainprm[0])
-        effort = float(m.jnt_actfrcrange[j, 1])
-        out[name] = (_round(effort / m_max[dof], up=False),
-                     _round((kv + float(m.dof_damping[dof])) / kp, up=True))
+        out[name] = (_round(scale * single[j], up=False),
+                     _round((kv + float(m.dof_damping[dof[j]])) / kp, up=True))
     return out
 
 
@@ -712,9 +719,10 @@ def write_qp_gaze(robot: Robot, mjcf: str) -> str:
                    f"fx: {c.fx!r}, fy: {c.fx!r}, cx: {c.width / 2!r}, cy: {c.height / 2!r}}}")
     servo = servo_figures(mjcf)
     out += [
-        "# the servos (robots/generate.py, from head.xml): the deceleration their effort limit",
-        "# gives at the joint's largest inertia, and their lag (kv + damping)/kp: they bound",
-        "# the approach speed to a limit by the braking distance (README: Safety)",
+        "# the servos (robots/generate.py, from head.xml): the deceleration their effort limits",
+        "# give all at once in any configuration, and their lag (kv + damping)/kp: they bound",
+        "# the approach to a limit by the braking distance, and the command's change a tick",
+        "# (README: Safety)",
         f"deceleration_rad_s2: {_yaml_map({k: v[0] for k, v in servo.items()})}",
         f"servo_lag_s: {_yaml_map({k: v[1] for k, v in servo.items()})}",
     ]

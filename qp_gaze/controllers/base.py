@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qp_gaze.kernels.safety import velocity_bounds
+from qp_gaze.kernels.safety import rate_window, velocity_bounds
 from qp_gaze.model import HeadModel
 from qp_gaze.tasks import TaskSet, TickState
 
@@ -72,6 +72,11 @@ class Controller(ABC):
         # the base twist (v [m/s], ω [rad/s]) in the model's world frame (the base frame),
         # from the IMU; zeros: a fixed base. The loop sets it before each step (set_base_twist).
         self.base_twist = np.zeros(6)
+        # the command the loop last sent [rad/s, m/s]: the centre of the rate window (a·dt a
+        # tick, :func:`qp_gaze.kernels.safety.window`) of the next tick's bounds; None (a
+        # controller stepped on its own, or after reset): no window. The loop sets it after
+        # each tick (set_last_command).
+        self.last_command: np.ndarray | None = None
 
     def velocity_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Hard bounds (lb, ub) on q̇: velocity limits ∩ position limits after one tick ∩ the
@@ -84,11 +89,24 @@ class Controller(ABC):
         return lb.copy(), ub.copy()
 
     def _bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`velocity_bounds` into the controller's buffers (overwritten every tick)."""
+        """:meth:`velocity_bounds` into the controller's buffers (overwritten every tick), in
+        the rate window around :attr:`last_command` if there is one."""
         m = self.model
         velocity_bounds(np.asarray(q, float), m.lower, m.upper, self._v, m.deceleration_limit,
                         m.servo_lag, self.dt, self._lb, self._ub)
+        if self.last_command is not None:
+            rate_window(self.last_command, m.deceleration_limit, self.dt, self._lb, self._ub)
         return self._lb, self._ub
+
+    def set_last_command(self, qdot: np.ndarray | None) -> None:
+        """The command the loop sent this tick (None: forget it): the next tick's bounds keep
+        within a·dt of it, as the loop's safety layer does."""
+        if qdot is None:
+            self.last_command = None
+            return
+        if self.last_command is None:
+            self.last_command = np.zeros(self.model.nq)
+        self.last_command[:] = qdot
 
     def set_base_twist(self, twist: np.ndarray) -> None:
         """The base twist (v [m/s], ω [rad/s], in the model's world frame) of the next ticks:
@@ -115,7 +133,8 @@ class Controller(ABC):
     def _solve(self, state: TickState) -> ControlResult: ...
 
     def reset(self) -> None:  # noqa: B027 - optional hook, most controllers keep no state
-        """Forget warm starts and internal state."""
+        """Forget warm starts and internal state (the last command is kept: it is the
+        robot's, not the controller's)."""
 
 
 def all_finite(x: np.ndarray) -> bool:

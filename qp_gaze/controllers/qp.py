@@ -49,6 +49,9 @@ log = logging.getLogger(__name__)
 FALLBACK_DAMPING = 0.05  # λ_max and σ threshold of the fallback's damped pseudoinverse
 STAGE1_REGULARISATION = 1e-4
 STAGE2_SCALING = 10  # OSQP's Ruiz passes in strict priority's stage 2 (its default)
+# [rad/s or m/s] a stage-2 answer this far outside the bounds still shows ẋ achievable (the
+# solvers' tolerance; the answer is clipped into the bounds like every other)
+EXACT_TOL = 1e-6
 
 
 _BOXQP_FAILURES = {box_qp.MAX_ITER_FAILED: "iteration limit", box_qp.NOT_CONVEX:
@@ -131,22 +134,43 @@ class QpController(Controller):
         self._stage2 = (backend(k, n, stage2, box=False)
                         if self.priority == "strict" and k > 0 else None)
 
-    def _gaze_optimum(self, gaze: TaskRows, lb: np.ndarray, ub: np.ndarray
+    def _gaze_optimum(self, gaze: TaskRows, lb: np.ndarray, ub: np.ndarray,
+                      secondary: list[TaskRows] | None = None
                       ) -> tuple[np.ndarray, np.ndarray, int]:
         """Stage 1: the best achievable gaze velocity J·q̇₁ under the bounds.
 
-        If the W-least-norm exact solution J#ẋ lies inside the bounds, ẋ itself is achievable
-        and no QP is needed (this also avoids the ill-conditioned stage-1 QP in the common case).
+        If the W-least-norm exact solution J#ẋ — or the exact solution nearest the last command
+        sent, q̇_c + J#(ẋ − J·q̇_c), when the bounds hold a rate window around q̇_c — lies inside
+        the bounds, ẋ itself is achievable and no QP is needed (this also avoids the
+        ill-conditioned stage-1 QP, whose regularisation biases the gaze rows, in the common
+        case).
         """
         Winv = 1.0 / self.W
         JWi = gaze.A * Winv
         try:
-            exact = JWi.T @ np.linalg.solve(JWi @ gaze.A.T, gaze.b)
+            M = JWi @ gaze.A.T
+            exact = JWi.T @ np.linalg.solve(M, gaze.b)
+            # in the rate window, the exact solution nearest the last command sent (the
+            # least-norm one may lie outside the window while ẋ is still achievable)
+            c = self.last_command
+            near = None if c is None else c + JWi.T @ np.linalg.solve(M, gaze.b - gaze.A @ c)
         except np.linalg.LinAlgError:
-            exact = None
-        if exact is not None and np.all(exact >= lb) and np.all(exact <= ub):
-            self._stage1_raw = exact
-            return gaze.b, exact, 0
+            exact = near = None
+        for cand in (exact, near):
+            if cand is not None and np.all(cand >= lb) and np.all(cand <= ub):
+                self._stage1_raw = cand
+                return gaze.b, cand, 0
+        if secondary is not None and self._stage2 is not None and self.last_command is not None:
+            # neither fits the rate window: ẋ may still be achievable — stage 2 with d = ẋ
+            # finds out (exactly on the gaze rows by construction), else the stage-1 QP
+            try:
+                cand = self._secondary_in_nullspace(gaze.A, gaze.b, secondary, lb, ub)
+            except Exception:
+                cand = None
+            if cand is not None and np.all(cand >= lb - EXACT_TOL) and \
+                    np.all(cand <= ub + EXACT_TOL):
+                self._stage1_raw = self._stage2_answer = cand
+                return gaze.b, cand, self._stage2.iterations
         H, g = _normal_equations([gaze], self.model.nq)
         qdot1 = self._stage1.solve(H + STAGE1_REGULARISATION * self._reg, g, lb, ub)
         self._stage1_raw = qdot1.copy()
@@ -195,6 +219,10 @@ class QpController(Controller):
                              f"(3,); got {q.shape}, {r.shape}, {rdot.shape}")
         oc = self._osqp_c
         k.set_twist(self.base_twist)
+        if self.last_command is None:
+            k.prev[:] = np.nan
+        else:
+            k.prev[:] = self.last_command
         try:
             if oc is not None:
                 mask, flag, status, iters, finite = k.solve_osqp(q, r, rdot, t, oc)
@@ -296,10 +324,14 @@ class QpController(Controller):
         gaze = self.tasks.primary_rows(self.model, state)
         secondary = self.tasks.secondary_rows(self.model, state)
         try:
-            d, _, iters = self._gaze_optimum(gaze, lb, ub)
+            self._stage2_answer = None
+            d, _, iters = self._gaze_optimum(gaze, lb, ub, secondary)
             try:
-                qdot = self._secondary_in_nullspace(gaze.A, d, secondary, lb, ub)
-                iters += self._stage2.iterations if self._stage2 else 0
+                if self._stage2_answer is not None:  # stage 2 already ran with d = ẋ
+                    qdot = self._stage2_answer
+                else:
+                    qdot = self._secondary_in_nullspace(gaze.A, d, secondary, lb, ub)
+                    iters += self._stage2.iterations if self._stage2 else 0
             except Exception:
                 # When bounds pin the gaze optimum, stage 2's feasible set is a thin face that
                 # a first-order solver may not converge on; q̇₁ is gaze-optimal and safe, so

@@ -12,7 +12,8 @@ in the task set's order, and sums what they give by row shape, without knowing t
 pulled-back task's A and b, :func:`qp_gaze.tasks.gaze.pull_back_rows`, right after its law)
     H = w_g·JᵀJ + Σ_joint wᵢSᵢᵀSᵢ + Σ_point wᵢJᵢᵀJᵢ + λ·diag(W),
     g = −w_g·Jᵀb − Σ_joint wᵢSᵢᵀbᵢ − Σ_point wᵢJᵢᵀbᵢ,
-    lb, ub = the velocity, position and braking bounds ∩ bounds tasks    (kernels.safety)
+    lb, ub = the velocity, position and braking bounds, the rate window around the last
+             command sent (if given) ∩ bounds tasks                     (kernels.safety)
 
 — the same problem as the numpy path (TaskSet.primary_rows + secondary_rows, which call the same
 laws), to 1e-13 on the recorded runs of tests/test_fast_paths.py. Parameters are read from the
@@ -50,7 +51,7 @@ from numba import njit
 
 from qp_gaze.kernels import box_qp, chain, osqp_c, safety
 from qp_gaze.kernels.chain import Chain, tips_jacobian
-from qp_gaze.kernels.safety import velocity_bounds
+from qp_gaze.kernels.safety import velocity_bounds, window
 from qp_gaze.model import HeadModel
 from qp_gaze.tasks import BOUNDS, JOINT, POINT, Task, TaskSet, gaze
 from qp_gaze.tasks.base import N_SIGNALS, S_R, S_RDOT, S_T, S_TWIST
@@ -65,7 +66,8 @@ _IROWS, _ILAYOUT, _ICI, _ISCR, _ISTATE = 7, 8, 9, 10, 11
 _CROWS, _CCONST, _CCF = 12, 13, 14
 _WPOSE, _WS, _WX, _WJ, _WB, _WBS, _WH, _WG, _WBND, _WQD, _WPX, _WWORK = range(15, 27)
 _KP = 27  # where the gaze task's kp sits in P (its pull-back beyond reach), −1: no gaze task
-_HEADER = 28
+_WPREV = 28  # the last command sent (the rate window's centre; NaN: no window)
+_HEADER = 29
 _LAYOUT = 12  # ints per task: code, shape, p0, p1, cf0, cf1, ci0, ci1, f0, f1, weight, j0
 N_CONST = 7  # rows of the joint constants: lower, upper, v_max, λ·W, rest, a_max, lag
 
@@ -130,6 +132,11 @@ def prepare(q, r, rdot, t, dt, ki, kf, ws) -> int:
     tips_jacobian(q, rows_f, rows_i, pose, x, J)
     velocity_bounds(q, const[0], const[1], const[2], const[5], const[6], dt, bounds[0],
                     bounds[1])
+    prev = ws[ki[_WPREV]:ki[_WPREV] + q.shape[0]]
+    for i in range(q.shape[0]):
+        if math.isfinite(prev[i]):
+            bounds[0, i], bounds[1, i] = window(prev[i], const[5, i], dt, bounds[0, i],
+                                                bounds[1, i])
     return 0
 
 
@@ -421,7 +428,7 @@ class SoftTick:
         self.kf = np.concatenate(floats)
         sizes = {_WPOSE: 12 * (n_rows + 2), _WS: N_SIGNALS, _WX: 3 * nf, _WJ: 3 * nf * n,
                  _WB: m, _WBS: 2 * max_rows, _WH: n * n, _WG: n, _WBND: 2 * n, _WQD: n,
-                 _WPX: n * (n + 1) // 2, _WWORK: (n + 2) * n}
+                 _WPX: n * (n + 1) // 2, _WWORK: (n + 2) * n, _WPREV: n}
         o = 0
         for slot in sorted(sizes):
             self.ki[slot] = o
@@ -431,6 +438,9 @@ class SoftTick:
          self.bounds, self.qdot, _, _) = views(self.ki, self.kf, self.ws)
         self.x, self.J = x[:m], J[:m]
         self.lb, self.ub = self.bounds[0], self.bounds[1]
+        #: the last command sent, centre of the rate window (NaN: none; set by the caller)
+        self.prev = self.ws[self.ki[_WPREV]:self.ki[_WPREV] + n]
+        self.prev[:] = np.nan
         self.P = tasks.params
         # the OSQP kernel's arguments that never change, bound to one OsqpC (which this holds,
         # so the C memory its views point into stays alive)

@@ -15,10 +15,11 @@ cameras:
   right_narrow: {width: 640, height: 480, fx: 1646.2572851104992, fy: 1646.2572851104992, cx: 320.0, cy: 240.0}
   left_wide:    {width: 640, height: 480, fx: 381.3611496301472, fy: 381.3611496301472, cx: 320.0, cy: 240.0}
   right_wide:   {width: 640, height: 480, fx: 381.3611496301472, fy: 381.3611496301472, cx: 320.0, cy: 240.0}
-# the servos (robots/generate.py, from head.xml): the deceleration their effort limit
-# gives at the joint's largest inertia, and their lag (kv + damping)/kp: they bound
-# the approach speed to a limit by the braking distance (README: Safety)
-deceleration_rad_s2: {neck_pitch: 29.1, neck_roll: 59.6, neck_yaw: 346.0, head_pitch: 253.0, eye_tilt: 909.0, left_eye_pan: 989.0, right_eye_pan: 989.0}
+# the servos (robots/generate.py, from head.xml): the deceleration their effort limits
+# give all at once in any configuration, and their lag (kv + damping)/kp: they bound
+# the approach to a limit by the braking distance, and the command's change a tick
+# (README: Safety)
+deceleration_rad_s2: {neck_pitch: 7.61, neck_roll: 15.5, neck_yaw: 90.4, head_pitch: 66.2, eye_tilt: 238.0, left_eye_pan: 259.0, right_eye_pan: 259.0}
 servo_lag_s: {neck_pitch: 0.0509, neck_roll: 0.0509, neck_yaw: 0.0509, head_pitch: 0.0509, eye_tilt: 0.03, left_eye_pan: 0.03, right_eye_pan: 0.03}
 eye_joints: [eye_tilt, left_eye_pan, right_eye_pan]   # turn the cameras in the head
 rest: {}                          # joint → rest angle [rad]; unlisted joints rest at 0, lengths at 1 m

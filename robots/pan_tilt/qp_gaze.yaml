@@ -10,9 +10,10 @@ virtual_length_m: [0.05, 10.0]
 virtual_speed_m_s: 20.0
 cameras:
   camera: {width: 640, height: 480, fx: 554.2562584220408, fy: 554.2562584220408, cx: 320.0, cy: 240.0}
-# the servos (robots/generate.py, from head.xml): the deceleration their effort limit
-# gives at the joint's largest inertia, and their lag (kv + damping)/kp: they bound
-# the approach speed to a limit by the braking distance (README: Safety)
-deceleration_rad_s2: {mast_lift: 64.7, pan: 682.0, tilt: 925.0}
+# the servos (robots/generate.py, from head.xml): the deceleration their effort limits
+# give all at once in any configuration, and their lag (kv + damping)/kp: they bound
+# the approach to a limit by the braking distance, and the command's change a tick
+# (README: Safety)
+deceleration_rad_s2: {mast_lift: 61.3, pan: 628.0, tilt: 852.0}
 servo_lag_s: {mast_lift: 0.055, pan: 0.03, tilt: 0.03}
 rest: {}
