@@ -328,32 +328,36 @@ def test_qp_gaze_yaml_intrinsics_are_the_mjcf_cameras(models):
 
 
 def test_qp_gaze_yaml_servo_figures_are_the_mjcf_servos(models):
-    """The braking deceleration of qp_gaze.yaml is what the MJCF's effort limit gives at the
-    joint's largest inertia (searched here over other configurations than the generator's, so
-    the yaml may be above this search's figure by no more than the search misses), and the
-    servo lag is (kv + damping)/kp of the MJCF's actuators: both rounded to the safe side."""
+    """The braking deceleration a of qp_gaze.yaml is what the MJCF's servos can give all at
+    once: in every configuration (sampled here apart from the generator's samples) each joint's
+    effort limit less its damping force at full speed covers Σ_j |M_ij|·a_j — and it is not
+    far below that (one joint's constraint nearly binds); the servo lag is (kv + damping)/kp
+    of the MJCF's actuators, rounded up."""
     robot = _robot_yaml(models.name)
     m, d = models.mj, models.mdata
+    names = JOINTS[models.name]
+    assert sorted(robot["deceleration_rad_s2"]) == sorted(names)
+    assert sorted(robot["servo_lag_s"]) == sorted(names)
+    dof = np.array([m.joint(n).dofadr[0] for n in names])
+    a = np.array([robot["deceleration_rad_s2"][n] for n in names])
+    speed = np.array([m.actuator(f"{n}_vel").ctrlrange[1] for n in names])
+    effort = np.array([m.jnt_actfrcrange[m.joint(n).id, 1] for n in names]) - \
+        m.dof_damping[dof] * speed
     rng = np.random.default_rng(11)
     M = np.zeros((m.nv, m.nv))
-    m_max = np.zeros(m.nv)
-    ranged = [m.joint(j).id for j in JOINTS[models.name]]
+    need = np.zeros(len(names))
     for _ in range(N_SAMPLES):
         d.qpos[:] = m.qpos0
-        for j in ranged:
+        for n in names:
+            j = m.joint(n).id
             d.qpos[m.jnt_qposadr[j]] = rng.uniform(*m.jnt_range[j])
         mujoco.mj_forward(m, d)
         mujoco.mj_fullM(m, d, M)
-        m_max = np.maximum(m_max, np.diag(M))
-    assert sorted(robot["deceleration_rad_s2"]) == sorted(JOINTS[models.name])
-    assert sorted(robot["servo_lag_s"]) == sorted(JOINTS[models.name])
-    for name in JOINTS[models.name]:
-        j = m.joint(name)
-        dof = int(j.dofadr[0])
-        effort = float(m.jnt_actfrcrange[j.id, 1])
-        a = effort / m_max[dof]
-        assert a / 1.02 <= robot["deceleration_rad_s2"][name] <= a, name
-        kp = float(m.actuator(f"{name}_pos").gainprm[0])
-        kv = float(m.actuator(f"{name}_vel").gainprm[0])
-        lag = (kv + float(m.dof_damping[dof])) / kp
-        assert lag * (1 - 1e-12) <= robot["servo_lag_s"][name] <= lag * 1.01, name
+        need = np.maximum(need, np.abs(M[np.ix_(dof, dof)]) @ a)
+    assert np.all(need <= effort * 1.001), (need, effort)
+    assert np.max(need / effort) >= 0.97
+    for n, j in zip(names, dof, strict=True):
+        kp = float(m.actuator(f"{n}_pos").gainprm[0])
+        kv = float(m.actuator(f"{n}_vel").gainprm[0])
+        lag = (kv + float(m.dof_damping[j])) / kp
+        assert lag * (1 - 1e-12) <= robot["servo_lag_s"][n] <= lag * 1.01, n
