@@ -206,12 +206,14 @@ class Loop:
                       if _all_finite(asked, asked) else 0)
         if not finite:
             self.stats.nonfinite_commands += 1
+        # its next bounds: the same rate window, around its own command (a disturbance is
+        # behind its back: it is not told what the disturbance did)
+        s.controller.set_last_command(qdot)
         nod = s.tasks.get("nodding")
         if nod is not None and nod.mode == "disturbance":
             i = self._nod_index
             # the disturbance obeys the same safety layer (it drives a real joint)
             qdot[i] = min(max(nod.velocity(self.q[i], t), lb[i]), ub[i])
-        s.controller.set_last_command(qdot)  # its next bounds: the same rate window
         self.stats.limit_violations += violations
         self.stats.sent_beyond_limits += count_beyond(self.q, qdot, m.lower, m.upper, self.dt,
                                                       VIOLATION_TOL)

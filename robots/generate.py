@@ -657,6 +657,7 @@ def calibration_board_files(robot: Robot) -> dict[Path, str | bytes]:
 
 
 SERVO_SAMPLES = 2000  # random configurations searched for each joint's largest inertia
+SHARE = 0.1  # of a joint's effort budget: the joints taking more are slowed to fit it
 
 
 def _round(x: float, up: bool) -> float:
@@ -673,11 +674,12 @@ def servo_figures(mjcf: str) -> dict[str, tuple[float, float]]:
     less its damping force at full speed, e_i = f_i − d_i·v_i, must cover
     Σ_j |M_ij(q)|·a_j — its own inertia (rotor armature included) and the coupling torques of
     the others accelerating at their a_j, with the worst signs — in every configuration
-    (SERVO_SAMPLES random ones). a is the single-joint figure e_i / max_q M_ii scaled by the one
-    factor that makes every joint meet that, rounded down; gravity is compensated
-    (``gravcomp``). The lag is the PD servo's time constant (kv + damping)/kp [s], rounded up:
-    the time its force takes to take up a velocity change (from the position error it needs),
-    on top of the control tick."""
+    (SERVO_SAMPLES random ones). a_j is the single-joint figure e_j / max_q M_jj scaled by the
+    tightest budget e_i / max_q Σ_k |M_ik|·a_k among the joints i whose budget j takes a share
+    ≥ SHARE of, then all by the one factor that makes every budget hold; rounded down. Gravity
+    is compensated (``gravcomp``). The lag is the PD servo's time constant (kv + damping)/kp
+    [s], rounded up: the time its force takes to take up a velocity change (from the position
+    error it needs), on top of the control tick."""
     import mujoco
 
     m = mujoco.MjModel.from_xml_string(mjcf)
@@ -695,12 +697,19 @@ def servo_figures(mjcf: str) -> dict[str, tuple[float, float]]:
     speed = np.array([m.actuator(f"{n}_vel").ctrlrange[1] for n in names])
     effort = m.jnt_actfrcrange[:, 1] - m.dof_damping[dof] * speed
     single = effort / inertia[:, range(m.njnt), range(m.njnt)].max(axis=0)
-    scale = float(np.min(effort / (inertia @ single).max(axis=0)))
+    # a joint is slowed by the joints whose budgets it takes a share ≥ SHARE of (an eye's
+    # coupling into the neck's budget is small: the eyes keep their speed), then all by the
+    # factor that makes every budget hold
+    need = (inertia @ single).max(axis=0)
+    share = (inertia * single).max(axis=0) / need[:, None]
+    scale = np.array([min(effort[i] / need[i] for i in range(m.njnt) if share[i, j] >= SHARE)
+                      for j in range(m.njnt)])
+    scale *= min(1.0, float(np.min(effort / (inertia @ (scale * single)).max(axis=0))))
     out = {}
     for j, name in enumerate(names):
         kp = float(m.actuator(f"{name}_pos").gainprm[0])
         kv = float(m.actuator(f"{name}_vel").gainprm[0])
-        out[name] = (_round(scale * single[j], up=False),
+        out[name] = (_round(scale[j] * single[j], up=False),
                      _round((kv + float(m.dof_damping[dof[j]])) / kp, up=True))
     return out
 

@@ -19,7 +19,7 @@ cameras:
 # give all at once in any configuration, and their lag (kv + damping)/kp: they bound
 # the approach to a limit by the braking distance, and the command's change a tick
 # (README: Safety)
-deceleration_rad_s2: {neck_pitch: 7.61, neck_roll: 15.5, neck_yaw: 90.4, head_pitch: 66.2, eye_tilt: 238.0, left_eye_pan: 259.0, right_eye_pan: 259.0}
+deceleration_rad_s2: {neck_pitch: 7.43, neck_roll: 19.3, neck_yaw: 88.3, head_pitch: 64.7, eye_tilt: 759.0, left_eye_pan: 843.0, right_eye_pan: 843.0}
 servo_lag_s: {neck_pitch: 0.0509, neck_roll: 0.0509, neck_yaw: 0.0509, head_pitch: 0.0509, eye_tilt: 0.03, left_eye_pan: 0.03, right_eye_pan: 0.03}
 eye_joints: [eye_tilt, left_eye_pan, right_eye_pan]   # turn the cameras in the head
 rest: {}                          # joint → rest angle [rad]; unlisted joints rest at 0, lengths at 1 m

@@ -14,6 +14,6 @@ cameras:
 # give all at once in any configuration, and their lag (kv + damping)/kp: they bound
 # the approach to a limit by the braking distance, and the command's change a tick
 # (README: Safety)
-deceleration_rad_s2: {mast_lift: 61.3, pan: 628.0, tilt: 852.0}
+deceleration_rad_s2: {mast_lift: 62.2, pan: 641.0, tilt: 852.0}
 servo_lag_s: {mast_lift: 0.055, pan: 0.03, tilt: 0.03}
 rest: {}
