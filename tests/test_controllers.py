@@ -136,7 +136,10 @@ def test_qp_and_placo_solve_the_same_problem():
     exact = make_system(TASKS / "joint_limits.yaml",
                         [*tasks, "controller.qp.solver=daqp", "controller.qp.eps_abs=1e-9"],
                         "qp").controller
-    osqp = make_system(TASKS / "joint_limits.yaml", [*tasks, "controller.qp.eps_abs=1e-9"],
+    # eps 1e-9 for an accurate comparison; OSQP, first order, needs more than its default 4000
+    # iterations for that on one of these states (the braking bounds narrow the box near a limit)
+    osqp = make_system(TASKS / "joint_limits.yaml", [*tasks, "controller.qp.eps_abs=1e-9",
+                                                     "controller.qp.max_iter=20000"],
                        "qp").controller
     rng = np.random.default_rng(5)
     saturated = 0
@@ -146,7 +149,7 @@ def test_qp_and_placo_solve_the_same_problem():
         a = placo.step(q, r, np.zeros(3), t)
         b = exact.step(q, r, np.zeros(3), t)
         c = osqp.step(q, r, np.zeros(3), t)
-        assert a.ok and b.ok and c.ok
+        assert a.ok and b.ok and c.ok, (a.status, b.status, c.status)
         fa = _objective(exact, q, r, t, a.qdot)
         fb, fc = (_objective(exact, q, r, t, x.qdot) for x in (b, c))
         assert fb <= fa * (1 + 1e-5) + 1e-9 and fc <= fa * (1 + 1e-5) + 1e-9
