@@ -212,6 +212,9 @@ class Loop:
         nod = s.tasks.get("nodding")
         if nod is not None and nod.mode == "disturbance":
             i = self._nod_index
+            # the disturbance drives that joint, not the controller's command: no servo
+            # follows the latter, so no window on it (NaN)
+            s.controller.last_command[i] = math.nan
             # the disturbance obeys the same safety layer (it drives a real joint)
             qdot[i] = min(max(nod.velocity(self.q[i], t), lb[i]), ub[i])
         self.stats.limit_violations += violations

@@ -74,8 +74,8 @@ class Controller(ABC):
         self.base_twist = np.zeros(6)
         # the command the loop last sent [rad/s, m/s]: the centre of the rate window (a·dt a
         # tick, :func:`qp_gaze.kernels.safety.window`) of the next tick's bounds; None (a
-        # controller stepped on its own, or after reset): no window. The loop sets it after
-        # each tick (set_last_command).
+        # controller stepped on its own, or after reset): no window (NaN entries: none on
+        # those joints). The loop sets it after each tick (set_last_command).
         self.last_command: np.ndarray | None = None
 
     def velocity_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

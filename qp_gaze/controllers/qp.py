@@ -152,7 +152,7 @@ class QpController(Controller):
             exact = JWi.T @ np.linalg.solve(M, gaze.b)
             # in the rate window, the exact solution nearest the last command sent (the
             # least-norm one may lie outside the window while ẋ is still achievable)
-            c = self.last_command
+            c = None if self.last_command is None else np.nan_to_num(self.last_command)
             near = None if c is None else c + JWi.T @ np.linalg.solve(M, gaze.b - gaze.A @ c)
         except np.linalg.LinAlgError:
             exact = near = None

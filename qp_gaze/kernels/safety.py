@@ -61,8 +61,8 @@ def window(prev: float, amax: float, dt: float, lo: float, hi: float) -> tuple[f
     ahead of a joint it cannot accelerate as fast winds up, and the joint then overshoots its
     command, its speed limit and the braking bound), unless the position and braking bounds
     [lo, hi] need more — they win (the window is clipped into them, so lo ≤ hi stays).
-    a = inf: no window."""
-    if not amax < math.inf:
+    a = inf or prev not finite (no previous command): no window."""
+    if not (amax < math.inf and math.isfinite(prev)):
         return lo, hi
     step = amax * dt
     return min(max(prev - step, lo), hi), min(max(prev + step, lo), hi)

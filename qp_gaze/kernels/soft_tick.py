@@ -133,10 +133,8 @@ def prepare(q, r, rdot, t, dt, ki, kf, ws) -> int:
     velocity_bounds(q, const[0], const[1], const[2], const[5], const[6], dt, bounds[0],
                     bounds[1])
     prev = ws[ki[_WPREV]:ki[_WPREV] + q.shape[0]]
-    for i in range(q.shape[0]):
-        if math.isfinite(prev[i]):
-            bounds[0, i], bounds[1, i] = window(prev[i], const[5, i], dt, bounds[0, i],
-                                                bounds[1, i])
+    for i in range(q.shape[0]):  # (no window where prev is NaN)
+        bounds[0, i], bounds[1, i] = window(prev[i], const[5, i], dt, bounds[0, i], bounds[1, i])
     return 0
 
 
