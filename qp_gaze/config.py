@@ -166,15 +166,32 @@ class LimitsConfig(_Strict):
 # --------------------------------------------------------------------------- controller
 
 
+MAX_ITER_CAP = 10_000  # the largest iteration cap a solver may be given (see QpSettings)
+
+
 class QpSettings(_Strict):
     solver: Literal["osqp", "daqp", "proxsuite", "boxqp"]
     priority: Literal["soft", "strict"]
     damping: Annotated[float, Field(ge=0, le=1e3, allow_inf_nan=False)]
     eps_abs: Annotated[float, Field(gt=0, le=1e-2, allow_inf_nan=False)]
     eps_rel: Annotated[float, Field(ge=0, le=1e-2, allow_inf_nan=False)]
-    max_iter: Annotated[int, Field(ge=1, le=1_000_000)]
+    # Iteration caps (no solve may block the loop; a capped solve is a counted fallback). The
+    # upper bounds keep a capped tick under ~20 ms at the costs measured here (strict priority's
+    # OSQP ≈ 1.8 µs per iteration, proxsuite ≈ 1.7 µs per inner iteration): a larger cap is no
+    # cap. The defaults (tasks/default.yaml) keep one tick under 5 ms.
+    max_iter: Annotated[int, Field(ge=1, le=MAX_ITER_CAP)]
     polishing: bool
     scaling: Annotated[int, Field(ge=0, le=100)]
+    proxsuite_max_iter: Annotated[int, Field(ge=1, le=MAX_ITER_CAP)]
+    proxsuite_max_iter_in: Annotated[int, Field(ge=1, le=MAX_ITER_CAP)]
+
+    @model_validator(mode="after")
+    def _proxsuite_cap(self) -> QpSettings:
+        worst = self.proxsuite_max_iter * self.proxsuite_max_iter_in
+        if worst > MAX_ITER_CAP:
+            raise ValueError(f"proxsuite_max_iter × proxsuite_max_iter_in = {worst} inner "
+                             f"iterations per solve is no cap; allowed: ≤ {MAX_ITER_CAP}")
+        return self
 
     @model_validator(mode="after")
     def _boxqp(self) -> QpSettings:
@@ -311,22 +328,24 @@ class StereoPixels(_Strict):
     right_px: Pixel
 
 
-_ACTIONS = ("look_at_point_m", "look_at_pixel", "look_at_stereo_pixels", "track", "block",
-            "release")
+_ACTIONS = ("look_at_point_m", "look_at_pixel", "look_at_stereo_pixels", "track", "stabilise",
+            "block", "release")
 
 
 class GazeCommand(_Strict):
     """One timed command of ``scenario.commands`` (at ``t_s``), exactly one action:
     ``look_at_point_m`` (a world point), ``look_at_pixel``, ``look_at_stereo_pixels`` (each
     turned into a world point when the command runs, with the head's pose then), ``track: true``
-    (follow the perceived target again), ``block`` / ``release`` (joints, or ``eyes`` /
-    ``neck`` for the robot's ``eye_joints`` / the others; ``release: [all]``)."""
+    (follow the perceived target again), ``stabilise: true`` (hold the point fixated now from
+    the IMU alone, :mod:`qp_gaze.perception.stabiliser`), ``block`` / ``release`` (joints, or
+    ``eyes`` / ``neck`` for the robot's ``eye_joints`` / the others; ``release: [all]``)."""
 
     t_s: NonNegFloat
     look_at_point_m: Vec3 | None = None
     look_at_pixel: PixelTarget | None = None
     look_at_stereo_pixels: StereoPixels | None = None
     track: Literal[True] | None = None
+    stabilise: Literal[True] | None = None
     block: list[str] | None = None
     release: list[str] | None = None
 
@@ -411,6 +430,8 @@ class PerceptionConfig(_Strict):
     # from the filter's prediction (seen from the eyes) restarts the filter: a target jump
     hold_s: NonNegFloat  # after losing the target: hold the last estimate this long,
     predict_s: NonNegFloat  # then extrapolate with the filter's ṙ this long, then rest
+    foveal: bool  # also find the target in the narrow images; once both see it, triangulate
+    # with the narrow pair (not in the paper: qp_gaze.perception.pipeline)
 
 
 class SaccadesConfig(_Strict):
@@ -485,17 +506,20 @@ class BaseMotionConfig(_Strict):
     kind: Literal["fixed", "sinusoids", "walking"]
     axes: dict[Literal["x", "y", "z", "yaw", "pitch", "roll"], BaseAxisConfig]
     walking: WalkingConfig
+    compensate_acceleration: bool
 
 
 class ImuConfig(_Strict):
     """The IMU on the head's base (MuJoCo gyro, accelerometer, orientation and the base's
-    linear velocity): white noise σ per reading, a constant gyro bias, a latency."""
+    linear velocity): white noise σ per reading, a constant gyro bias, a latency (with
+    ``compensate_latency`` the loop extrapolates the twist over it)."""
 
     gyro_noise_rad_s: Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)]
     gyro_bias_rad_s: Vec3
     accel_noise_m_s2: Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)]
     velocity_noise_m_s: Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)]
     latency_s: Annotated[float, Field(ge=0, le=0.5, allow_inf_nan=False)]
+    compensate_latency: bool
 
 
 class SimConfig(_Strict):

@@ -21,7 +21,7 @@ from qp_gaze.system import build
 from tests.conftest import TASKS
 
 YAW = TASKS / "base_yaw.yaml"
-SHORT = ["run.duration_s=1.5", "run.settle_s=0.5"]
+SHORT = ["run.duration_s=1.5", "run.settle_s=0.5", "perception.mode=truth"]
 
 
 def _narrow(summary: dict) -> dict:
@@ -71,6 +71,20 @@ def test_the_driven_base_follows_its_motion_and_the_imu_reads_it():
     # the head's servos hold it still relative to the base (its reaction does not move it)
     assert np.max(np.abs(sim.q)) < 1e-3
     sim.close()
+
+
+@pytest.mark.parametrize("compensate", [True, False])
+def test_the_servos_cancel_the_base_acceleration_as_they_cancel_gravity(compensate):
+    """A lateral sway of 3 cm at 1.8 Hz under a head commanded to stand still: with the
+    compensation (M·a on the head's joints) the neck roll does not sag; without it, it does."""
+    cfg = load_config(YAW, ["base_motion.axes={y: {amplitude: 0.03, frequency_hz: 1.8, "
+                            "phase_rad: 0.0}}",
+                            f"base_motion.compensate_acceleration={str(compensate).lower()}"])
+    system = build(cfg)
+    sim, n = system.sim, system.model.n_joints
+    worst = max(float(np.max(np.abs(sim.step(np.zeros(n), 0.01)))) for _ in range(60))
+    sim.close()
+    assert (worst < 1e-5) if compensate else (worst > 1e-3)
 
 
 def test_a_fixed_base_leaves_the_scene_welded():
@@ -139,16 +153,23 @@ def test_vor_acts_on_the_numpy_path_too(extra):
     assert _narrow(off)["max_px"] > 10 * _narrow(on)["max_px"]
 
 
-def test_walking_preset_with_vor_stays_within_three_pixels():
-    on = _run(TASKS / "walking.yaml")
+def test_walking_preset_with_vor_stays_within_three_pixels_seen_by_the_wide_cameras():
+    """Rendered perception on the moving base: the wide cameras' poses in the world depend on
+    the base pose (the triangulation and the filter in the world, the controller in the base
+    frame). The visual loop alone is as bad whatever perception (47 px in 4 s)."""
+    on = _run(TASKS / "walking.yaml", ["perception.mode=rendered"])
+    assert set(on["perception_ticks"]) == {"seen"}
     off = _run(TASKS / "walking.yaml", ["tasks.vor.enabled=false"])
     assert _narrow(on)["max_px"] <= 3.0
+    assert _narrow(on)["slip_rms_px_s"] <= 12.0  # 8.05 px/s over 4 s (README)
     assert _narrow(off)["max_px"] > 10 * _narrow(on)["max_px"]
 
 
-def test_imu_latency_degrades_the_vor():
+def test_imu_latency_degrades_the_vor_and_its_compensation_wins_most_back():
     err = [_narrow(_run(extra=[f"imu.latency_s={tau}"]))["max_px"] for tau in (0.0, 0.02)]
     assert err[1] > 1.5 * err[0]
+    comp = _narrow(_run(extra=["imu.latency_s=0.02", "imu.compensate_latency=true"]))["max_px"]
+    assert comp < 0.3 * err[1]  # 21 → 3.5 px (4 s, README)
 
 
 def test_the_vor_uses_the_imu_gyro_bias_and_all():
@@ -164,3 +185,72 @@ def test_a_fixed_base_is_unchanged_by_the_vor():
     a = run_experiment(TASKS / "default.yaml", base)
     b = run_experiment(TASKS / "default.yaml", [*base, "tasks.vor.enabled=true"])
     assert np.array_equal(np.asarray(a.log.q), np.asarray(b.log.q))
+
+
+# ------------------------------------------------------------------ stabilisation without vision
+
+WALK = TASKS / "walking.yaml"
+NARROW_F_PX = 1646.2572851104992  # the foveated head's narrow focal length
+
+
+def _gaze_deg(res, t0: float) -> np.ndarray:
+    """Per tick from t0: the larger angle of the two narrow cameras' optical axes off the target
+    [deg] (from its true pixel)."""
+    a = res.log.arrays()
+    idx = [res.log.cameras.index(c) for c in ("left_narrow", "right_narrow")]
+    e = np.linalg.norm(a["uv"][:, idx] - [320.0, 240.0], axis=2)
+    return np.degrees(np.arctan(e.max(axis=1) / NARROW_F_PX))[a["t"] >= t0]
+
+
+def _stabilise(extra=()):
+    return run_experiment(WALK, ["perception.mode=truth", "run.duration_s=2.0",
+                                 "run.settle_s=0.5", "scenario.commands=[{t_s: 0.5, "
+                                 "stabilise: true}]", *extra])
+
+
+def test_the_stabiliser_carries_a_world_point_and_never_a_nan():
+    from qp_gaze.perception.stabiliser import Stabiliser
+
+    st = Stabiliser(hold_on_loss=True)
+    r = np.array([1.5, 0.0, 0.3])
+    tw = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.5])  # yaw at 0.5 rad/s
+    assert st.reference("seen", r, np.zeros(3), tw, 0.01)[2] == "seen"
+    for _ in range(100):  # 1 s: the point turns by −0.5 rad about z in the base frame
+        p, v, status = st.reference("lost", r, np.zeros(3), tw, 0.01)
+    assert status == "stabilised" and np.array_equal(v, np.zeros(3))
+    assert np.allclose(p, [1.5 * math.cos(0.5), -1.5 * math.sin(0.5), 0.3], atol=1e-12)
+    held, _, _ = st.reference("stabilise", r, np.zeros(3), np.full(6, np.nan), 0.01)
+    assert np.array_equal(held, p)  # a NaN reading leaves it where it was
+    fixed = Stabiliser(hold_on_loss=False)  # a fixed base: lost is lost (back to rest)
+    fixed.reference("seen", r, np.zeros(3), tw, 0.01)
+    assert fixed.reference("lost", r, np.zeros(3), tw, 0.01)[2] == "lost"
+
+
+def test_stabilise_holds_the_fixated_point_from_the_imu_alone():
+    """After ``stabilise`` the loop ignores perception (the target may move away: the gaze stays
+    on the world point fixated then), integrating the IMU's twist; a gyro bias b turns the held
+    point at |b| rad/s, as it would on a robot."""
+    res = _stabilise()
+    assert {"t": 0.5, "event": "command", "stabilise": True} in res.events
+    assert _gaze_deg(res, 0.5).max() < 0.1  # 10 s of it: 0.038° (README)
+    # perception is not listened to: a target that moves off after 0.6 s leaves the head
+    # exactly where it would have been
+    moved = _stabilise(["scenario.kind=waypoints", "scenario.times_s=[0.0,0.6,1.2]",
+                        "scenario.points_m=[[1.5,0.0,1.62],[1.5,0.0,1.62],[1.5,0.4,1.8]]"])
+    assert np.array_equal(np.asarray(moved.log.q), np.asarray(res.log.q))
+    assert not np.array_equal(np.asarray(moved.log.r), np.asarray(res.log.r))
+    # the bias: 0.01 rad/s about z over 1.5 s is 0.86°
+    drift = _gaze_deg(_stabilise(["imu.gyro_bias_rad_s=[0.0,0.0,0.01]"]), 0.5)[-1]
+    assert 0.6 < drift < 1.1
+
+
+def test_a_lost_target_on_a_moving_base_is_held_not_abandoned():
+    """Occluded longer than perception holds and predicts: on a moving base the stabiliser
+    keeps the gaze on the last fixated point instead of returning to rest."""
+    res = run_experiment(WALK, ["perception.mode=projected", "run.duration_s=2.0",
+                                "run.settle_s=0.5", "scenario.occlusion_s=[0.5,5.0]"])
+    a = res.log.arrays()
+    lost = np.array(res.log.perception) == "lost"
+    assert lost[a["t"] >= 1.3].all()  # 0.5 s + hold 0.2 s + predict 0.5 s
+    assert set(np.array(res.log.status)[lost]) == {"solved"}  # not "lost: returning to rest"
+    assert _gaze_deg(res, 1.3).max() < 0.2

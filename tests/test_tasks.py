@@ -343,17 +343,21 @@ def test_bounds_task_blocks_joints_hard(mode, extra):
         q = s.model.random_configuration(rng, margin=0.2)
         r = np.array([1.0, 0.0, 1.6]) + rng.normal(0, 0.5, 3)
         res = s.controller.step(q, r, np.zeros(3), 0.0)
-        assert res.ok, res.status
+        # strict priority: on one of these states stage 2 stops at its iteration cap (it did
+        # before the caps were counted, silently); the gaze-optimal stage-1 command it sends
+        # keeps the bounds too
+        assert res.ok or res.status.startswith("fallback: stage 2: "), res.status
         for j in ("neck_roll", "neck_yaw"):
             assert res.qdot[s.model.index(j)] == pytest.approx(0.0, abs=1e-7)
         assert np.max(np.abs(res.qdot)) > 1e-3  # the other joints still work
 
 
 def test_pinv_refuses_bounds_and_placo_refuses_general_rows():
-    with pytest.raises(ValueError, match=r"pinv has no hard bounds.*block"):
+    """Both are the task file's errors (ConfigError: one line, exit 2), on controller.mode."""
+    with pytest.raises(ConfigError, match=r"controller.mode: pinv has no hard bounds.*block"):
         _system(SHAPES["bounds"], "pinv")
     couple = ["tasks.couple={kind: test_couple, weight: 0.1}"]
-    with pytest.raises(ValueError, match=r"placo mode maps.*couple.*general rows"):
+    with pytest.raises(ConfigError, match=r"controller.mode: placo mode maps.*couple.*general"):
         _system(couple, "placo")
     s = _system(couple, "qp")  # qp and pinv take general rows (numpy path)
     q, r, rdot, t = _state(s)
