@@ -139,7 +139,7 @@ def test_qp_and_placo_solve_the_same_problem():
     # eps 1e-9 for an accurate comparison; OSQP, first order, needs more than its default 4000
     # iterations for that on one of these states (the braking bounds narrow the box near a limit)
     osqp = make_system(TASKS / "joint_limits.yaml", [*tasks, "controller.qp.eps_abs=1e-9",
-                                                     "controller.qp.max_iter=20000"],
+                                                     "controller.qp.max_iter=10000"],
                        "qp").controller
     rng = np.random.default_rng(5)
     saturated = 0
