@@ -136,7 +136,10 @@ def test_qp_and_placo_solve_the_same_problem():
     exact = make_system(TASKS / "joint_limits.yaml",
                         [*tasks, "controller.qp.solver=daqp", "controller.qp.eps_abs=1e-9"],
                         "qp").controller
-    osqp = make_system(TASKS / "joint_limits.yaml", [*tasks, "controller.qp.eps_abs=1e-9"],
+    # eps 1e-9 for an accurate comparison; OSQP, first order, needs more than its default 4000
+    # iterations for that on one of these states (the braking bounds narrow the box near a limit)
+    osqp = make_system(TASKS / "joint_limits.yaml", [*tasks, "controller.qp.eps_abs=1e-9",
+                                                     "controller.qp.max_iter=10000"],
                        "qp").controller
     rng = np.random.default_rng(5)
     saturated = 0
@@ -146,7 +149,7 @@ def test_qp_and_placo_solve_the_same_problem():
         a = placo.step(q, r, np.zeros(3), t)
         b = exact.step(q, r, np.zeros(3), t)
         c = osqp.step(q, r, np.zeros(3), t)
-        assert a.ok and b.ok and c.ok
+        assert a.ok and b.ok and c.ok, (a.status, b.status, c.status)
         fa = _objective(exact, q, r, t, a.qdot)
         fb, fc = (_objective(exact, q, r, t, x.qdot) for x in (b, c))
         assert fb <= fa * (1 + 1e-5) + 1e-9 and fc <= fa * (1 + 1e-5) + 1e-9
@@ -211,3 +214,43 @@ def test_compiled_osqp_tick_after_reset_is_a_fresh_controller():
     for k in range(5):
         a, b = c.step(s.q0, r, rdot, 0.01 * k), fresh.step(s.q0, r, rdot, 0.01 * k)
         assert a.ok and np.array_equal(a.qdot, b.qdot)
+
+
+@pytest.mark.parametrize("solver", ["osqp", "daqp", "proxsuite", "boxqp"])
+def test_the_soft_qps_own_constraints_put_its_answer_at_a_bound(solver):
+    """Where a bound binds, the soft QP's raw answer (before any clipping) is the solver's
+    constrained optimum: inside the bounds, and as good as the exact box-QP solution — not the
+    unconstrained optimum projected onto the bounds, which is worse (a QP solved with loose
+    bounds and clipped afterwards fails here)."""
+    from qp_gaze.kernels.box_qp import solve_box_qp
+
+    s = make_system(TASKS / "joint_limits.yaml", [*KINEMATIC, f"controller.qp.solver={solver}"],
+                    mode="qp")
+    c, m = s.controller, s.model
+    rng = np.random.default_rng(8)
+    binding = failed = 0
+    for _ in range(40):
+        q = m.random_configuration(rng, margin=0.0)
+        r = m.tips()[:3] + rng.uniform([0.3, -2.0, -2.0], [1.0, 2.0, 2.0])
+        res = c.step(q, r, np.zeros(3), 0.0)
+        if not res.ok:  # a solver failure sends the fallback (tests/test_solver_faults.py)
+            failed += 1
+            continue
+        assert res.raw_qdot is not None
+        k = c._tick
+        H, g, lb, ub = k.H.copy(), k.g.copy(), k.lb.copy(), k.ub.copy()
+        exact = np.empty(m.nq)
+        assert solve_box_qp(H, g, lb, ub, exact, np.empty((m.nq + 2, m.nq)),
+                            np.empty(m.nq, np.int64), 100) >= 0
+
+        def f(x, H=H, g=g):
+            return 0.5 * x @ H @ x + g @ x
+
+        projected = np.clip(np.linalg.solve(H, -g), lb, ub)
+        raw = res.raw_qdot
+        assert np.all(raw >= lb - 1e-6) and np.all(raw <= ub + 1e-6)
+        scale = abs(f(exact)) + 1e-12
+        assert f(raw) - f(exact) <= 1e-6 * scale + 1e-9
+        if f(projected) - f(exact) > 1e-3 * scale:  # a bound binds and couples the joints
+            binding += 1
+    assert binding >= 10 and failed <= 2

@@ -305,3 +305,59 @@ def test_check_mode_detects_stale_file(generator, tmp_path, monkeypatch):
     monkeypatch.setattr(generator, "generated_files", lambda: {fake: files[first]})
     assert generator.stale_files() == [fake]
     assert generator.main(["--check"]) == 1
+
+
+def _robot_yaml(name: str) -> dict:
+    import yaml
+
+    return yaml.safe_load((ROBOTS_DIR / name / "qp_gaze.yaml").read_text(encoding="utf-8"))
+
+
+def test_qp_gaze_yaml_intrinsics_are_the_mjcf_cameras(models):
+    """Each camera of qp_gaze.yaml is the MJCF camera: fy = (h/2)/tan(fovy/2), square pixels,
+    the principal point in the middle, the MJCF's resolution."""
+    cams = _robot_yaml(models.name)["cameras"]
+    assert sorted(cams) == sorted(CAMERAS[models.name])
+    for name, c in cams.items():
+        cam = models.mj.camera(name)
+        w, h = (int(x) for x in models.mj.cam_resolution[cam.id])
+        fy = (h / 2) / math.tan(math.radians(float(cam.fovy[0])) / 2)
+        assert (c["width"], c["height"]) == (w, h), name
+        assert c["fy"] == pytest.approx(fy, rel=1e-12) and c["fx"] == c["fy"], name
+        assert (c["cx"], c["cy"]) == (w / 2, h / 2), name
+
+
+def test_qp_gaze_yaml_servo_figures_are_the_mjcf_servos(models):
+    """The braking deceleration a of qp_gaze.yaml is what the MJCF's servos can give all at
+    once: in every configuration (sampled here apart from the generator's samples) each joint's
+    effort limit less its damping force at full speed covers Σ_j |M_ij|·a_j — and it is not
+    far below that (one joint's constraint nearly binds); the servo lag is (kv + damping)/kp
+    of the MJCF's actuators, rounded up."""
+    robot = _robot_yaml(models.name)
+    m, d = models.mj, models.mdata
+    names = JOINTS[models.name]
+    assert sorted(robot["deceleration_rad_s2"]) == sorted(names)
+    assert sorted(robot["servo_lag_s"]) == sorted(names)
+    dof = np.array([m.joint(n).dofadr[0] for n in names])
+    a = np.array([robot["deceleration_rad_s2"][n] for n in names])
+    speed = np.array([m.actuator(f"{n}_vel").ctrlrange[1] for n in names])
+    effort = np.array([m.jnt_actfrcrange[m.joint(n).id, 1] for n in names]) - \
+        m.dof_damping[dof] * speed
+    rng = np.random.default_rng(11)
+    M = np.zeros((m.nv, m.nv))
+    need = np.zeros(len(names))
+    for _ in range(N_SAMPLES):
+        d.qpos[:] = m.qpos0
+        for n in names:
+            j = m.joint(n).id
+            d.qpos[m.jnt_qposadr[j]] = rng.uniform(*m.jnt_range[j])
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, M)
+        need = np.maximum(need, np.abs(M[np.ix_(dof, dof)]) @ a)
+    assert np.all(need <= effort * 1.001), (need, effort)
+    assert np.max(need / effort) >= 0.97
+    for n, j in zip(names, dof, strict=True):
+        kp = float(m.actuator(f"{n}_pos").gainprm[0])
+        kv = float(m.actuator(f"{n}_vel").gainprm[0])
+        lag = (kv + float(m.dof_damping[j])) / kp
+        assert lag * (1 - 1e-12) <= robot["servo_lag_s"][n] <= lag * 1.01, n

@@ -1,8 +1,12 @@
 """The one controller interface: (q, r, ṙ, t) → q̇ and a status.
 
 Every controller sees the same :class:`HeadModel` and :class:`TaskSet`, and honours the same hard
-bounds on q̇ (:meth:`Controller.velocity_bounds`): the velocity limits, and the position limits one
-tick ahead, q + q̇·dt ∈ [q_lo, q_hi] (virtual lengths included).
+bounds on q̇ (:meth:`Controller.velocity_bounds`): the velocity limits, the position limits one
+tick ahead, q + q̇·dt ∈ [q_lo, q_hi] (virtual lengths included), and the braking distance to each
+limit (:mod:`qp_gaze.kernels.safety`).
+
+A :class:`ControlResult` carries the command (inside the bounds for qp and placo) and the solver's
+raw answer before any clipping, ``raw_qdot``: what the loop counts as "asked past a limit".
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qp_gaze.kernels.safety import velocity_bounds
+from qp_gaze.kernels.safety import rate_window, velocity_bounds
 from qp_gaze.model import HeadModel
 from qp_gaze.tasks import TaskSet, TickState
 
@@ -27,6 +31,14 @@ class ControlResult:
     status: str  # "solved", or why a fallback was used
     iterations: int = 0
     solve_time_s: float = 0.0
+    # the solver's own answer before the controller clipped it into the bounds (None: qdot
+    # itself, nothing was clipped)
+    raw_qdot: np.ndarray | None = None
+
+    @property
+    def asked(self) -> np.ndarray:
+        """What the controller's solver asked for: ``raw_qdot``, or ``qdot`` if not clipped."""
+        return self.qdot if self.raw_qdot is None else self.raw_qdot
 
     @property
     def ok(self) -> bool:
@@ -60,9 +72,15 @@ class Controller(ABC):
         # the base twist (v [m/s], ω [rad/s]) in the model's world frame (the base frame),
         # from the IMU; zeros: a fixed base. The loop sets it before each step (set_base_twist).
         self.base_twist = np.zeros(6)
+        # the command the loop last sent [rad/s, m/s]: the centre of the rate window (a·dt a
+        # tick, :func:`qp_gaze.kernels.safety.window`) of the next tick's bounds; None (a
+        # controller stepped on its own, or after reset): no window (NaN entries: none on
+        # those joints). The loop sets it after each tick (set_last_command).
+        self.last_command: np.ndarray | None = None
 
     def velocity_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Hard bounds (lb, ub) on q̇: velocity limits ∩ position limits after one tick.
+        """Hard bounds (lb, ub) on q̇: velocity limits ∩ position limits after one tick ∩ the
+        braking bounds (:func:`qp_gaze.kernels.safety.velocity_bounds`).
 
         If q is already outside a limit (pushed there by a disturbance), the bound pulls back
         at no more than the velocity limit; lb ≤ ub always holds.
@@ -71,10 +89,24 @@ class Controller(ABC):
         return lb.copy(), ub.copy()
 
     def _bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`velocity_bounds` into the controller's buffers (overwritten every tick)."""
-        velocity_bounds(np.asarray(q, float), self.model.lower, self.model.upper, self._v,
-                        self.dt, self._lb, self._ub)
+        """:meth:`velocity_bounds` into the controller's buffers (overwritten every tick), in
+        the rate window around :attr:`last_command` if there is one."""
+        m = self.model
+        velocity_bounds(np.asarray(q, float), m.lower, m.upper, self._v, m.deceleration_limit,
+                        m.servo_lag, self.dt, self._lb, self._ub)
+        if self.last_command is not None:
+            rate_window(self.last_command, m.deceleration_limit, self.dt, self._lb, self._ub)
         return self._lb, self._ub
+
+    def set_last_command(self, qdot: np.ndarray | None) -> None:
+        """The command the loop sent this tick (None: forget it): the next tick's bounds keep
+        within a·dt of it, as the loop's safety layer does."""
+        if qdot is None:
+            self.last_command = None
+            return
+        if self.last_command is None:
+            self.last_command = np.zeros(self.model.nq)
+        self.last_command[:] = qdot
 
     def set_base_twist(self, twist: np.ndarray) -> None:
         """The base twist (v [m/s], ω [rad/s], in the model's world frame) of the next ticks:
@@ -101,7 +133,8 @@ class Controller(ABC):
     def _solve(self, state: TickState) -> ControlResult: ...
 
     def reset(self) -> None:  # noqa: B027 - optional hook, most controllers keep no state
-        """Forget warm starts and internal state."""
+        """Forget warm starts and internal state (the last command is kept: it is the
+        robot's, not the controller's)."""
 
 
 def all_finite(x: np.ndarray) -> bool:

@@ -19,8 +19,10 @@ compiled law; otherwise (a task in plain Python) on the numpy rows, said once in
 priority runs on the numpy rows. Both read the same laws.
 
 The returned q̇ is projected onto the bounds (a no-op up to the solver's tolerance), so no limit
-is ever crossed; when a solver fails, a damped pseudoinverse clipped to the bounds is sent and
-counted in :attr:`QpController.fallbacks`.
+is ever crossed; the solver's answer before that projection is returned too (``raw_qdot``: what
+the loop counts as asked past a limit). When a solver fails, a damped pseudoinverse clipped to
+the bounds is sent and counted in :attr:`QpController.fallbacks` (its raw answer is the
+unclipped pseudoinverse).
 
 No solve blocks the loop: every solver stops at an iteration cap (``max_iter``; proxsuite's
 ``proxsuite_max_iter`` × ``proxsuite_max_iter_in``, :mod:`qp_gaze.controllers.backends`), and a
@@ -60,6 +62,9 @@ log = logging.getLogger(__name__)
 FALLBACK_DAMPING = 0.05  # λ_max and σ threshold of the fallback's damped pseudoinverse
 STAGE1_REGULARISATION = 1e-4
 STAGE2_SCALING = 10  # OSQP's Ruiz passes in strict priority's stage 2 (its default)
+# [rad/s or m/s] a stage-2 answer this far outside the bounds still shows ẋ achievable (the
+# solvers' tolerance; the answer is clipped into the bounds like every other)
+EXACT_TOL = 1e-6
 
 
 _BOXQP_FAILURES = {box_qp.MAX_ITER_FAILED: CAPPED, box_qp.NOT_CONVEX:
@@ -150,26 +155,52 @@ class QpController(Controller):
         self._stage2 = (backend(k, n, stage2, box=False)
                         if self.priority == "strict" and k > 0 else None)
 
-    def _gaze_optimum(self, gaze: TaskRows, lb: np.ndarray, ub: np.ndarray
+    def _gaze_optimum(self, gaze: TaskRows, lb: np.ndarray, ub: np.ndarray,
+                      secondary: list[TaskRows] | None = None
                       ) -> tuple[np.ndarray, np.ndarray, int]:
         """Stage 1: the best achievable gaze velocity J·q̇₁ under the bounds.
 
-        If the W-least-norm exact solution J#ẋ lies inside the bounds, ẋ itself is achievable
-        and no QP is needed (this also avoids the ill-conditioned stage-1 QP in the common case).
+        If the W-least-norm exact solution J#ẋ — or the exact solution nearest the last command
+        sent, q̇_c + J#(ẋ − J·q̇_c), when the bounds hold a rate window around q̇_c — lies inside
+        the bounds, ẋ itself is achievable and no QP is needed (this also avoids the
+        ill-conditioned stage-1 QP, whose regularisation biases the gaze rows, in the common
+        case).
         """
         Winv = 1.0 / self.W
         JWi = gaze.A * Winv
         try:
-            exact = JWi.T @ np.linalg.solve(JWi @ gaze.A.T, gaze.b)
+            M = JWi @ gaze.A.T
+            exact = JWi.T @ np.linalg.solve(M, gaze.b)
+            # in the rate window, the exact solution nearest the last command sent (the
+            # least-norm one may lie outside the window while ẋ is still achievable)
+            c = None if self.last_command is None else np.nan_to_num(self.last_command)
+            near = None if c is None else c + JWi.T @ np.linalg.solve(M, gaze.b - gaze.A @ c)
         except np.linalg.LinAlgError:
-            exact = None
-        if exact is not None and np.all(exact >= lb) and np.all(exact <= ub):
-            return gaze.b, exact, 0
+            exact = near = None
+        for cand in (exact, near):
+            if cand is not None and np.all(cand >= lb) and np.all(cand <= ub):
+                self._stage1_raw = cand
+                return gaze.b, cand, 0
+        spent = 0  # iterations of a stage-2 attempt, of the tick's budget
+        if secondary is not None and self._stage2 is not None and self.last_command is not None:
+            # neither fits the rate window: ẋ may still be achievable — stage 2 with d = ẋ
+            # finds out (exactly on the gaze rows by construction), else the stage-1 QP
+            try:
+                cand = self._secondary_in_nullspace(gaze.A, gaze.b, secondary, lb, ub,
+                                                    self.settings.max_iter)
+            except Exception:
+                cand = None
+            spent = self._stage2.iterations
+            if cand is not None and np.all(cand >= lb - EXACT_TOL) and \
+                    np.all(cand <= ub + EXACT_TOL):
+                self._stage1_raw = self._stage2_answer = cand
+                return gaze.b, cand, spent
         H, g = _normal_equations([gaze], self.model.nq)
         qdot1 = self._stage1.solve(H + STAGE1_REGULARISATION * self._reg, g, lb, ub)
+        self._stage1_raw = qdot1.copy()
         # Clip so that stage 2 is exactly feasible (q̇₁ itself is a solution of it).
         qdot1 = np.clip(qdot1, lb, ub)
-        return gaze.A @ qdot1, qdot1, self._stage1.iterations
+        return gaze.A @ qdot1, qdot1, self._stage1.iterations + spent
 
     def _secondary_in_nullspace(self, J: np.ndarray, d: np.ndarray, secondary: list[TaskRows],
                                 lb: np.ndarray, ub: np.ndarray, max_iter: int) -> np.ndarray:
@@ -213,6 +244,10 @@ class QpController(Controller):
                              f"(3,); got {q.shape}, {r.shape}, {rdot.shape}")
         oc = self._osqp_c
         k.set_twist(self.base_twist)
+        if self.last_command is None:
+            k.prev[:] = np.nan
+        else:
+            k.prev[:] = self.last_command
         try:
             if oc is not None:
                 mask, flag, status, iters, finite = k.solve_osqp(q, r, rdot, t, oc)
@@ -231,7 +266,9 @@ class QpController(Controller):
         self.model.defer_update(q)
         if oc is not None:
             if flag == 0 and status == osqp_c.OSQP_SOLVED and finite:
-                res = ControlResult(k.qdot.copy(), "solved", int(iters))
+                # qdot: the kernel's clip of OSQP's x into the bounds; x: OSQP's own answer
+                res = ControlResult(k.qdot.copy(), "solved", int(iters),
+                                    raw_qdot=oc.x[:self.model.nq].copy())
             else:
                 why = (f"osqp exit flag {flag}" if flag else "non-finite solution" if
                        status == osqp_c.OSQP_SOLVED else
@@ -241,7 +278,8 @@ class QpController(Controller):
                 res = self._fallback(k.J, k.b, k.lb, k.ub, NoSolutionFound("osqp", why),
                                      int(iters))
         elif self._stage1 is None:
-            res = (ControlResult(k.qdot.copy(), "solved", code) if code >= 0 else
+            res = (ControlResult(clip_into_new(k.qdot, k.lb, k.ub), "solved", code,
+                                 raw_qdot=k.qdot.copy()) if code >= 0 else
                    self._fallback(k.J, k.b, k.lb, k.ub,
                                   NoSolutionFound("boxqp", _BOXQP_FAILURES[code]),
                                   self.settings.max_iter if code == box_qp.MAX_ITER_FAILED
@@ -252,7 +290,7 @@ class QpController(Controller):
                 if not all_finite(qdot):
                     raise NoSolutionFound(self.solver, "non-finite solution")
                 res = ControlResult(clip_into_new(qdot, k.lb, k.ub), "solved",
-                                    self._stage1.iterations)
+                                    self._stage1.iterations, raw_qdot=qdot.copy())
             except Exception as exc:  # any solver fault (status, exception): the safe command
                 res = self._fallback(k.J, k.b, k.lb, k.ub, exc, self._stage1.iterations)
         res.solve_time_s = time.perf_counter() - start
@@ -294,7 +332,7 @@ class QpController(Controller):
             ran = (self.settings.max_iter if self.solver == "boxqp" and CAPPED in str(exc) else
                    0 if self.solver == "boxqp" else self._stage1.iterations)
             return self._fallback(gaze.A, gaze.b, lb, ub, exc, ran)
-        return ControlResult(clip_into_new(qdot, lb, ub), "solved", iters)
+        return ControlResult(clip_into_new(qdot, lb, ub), "solved", iters, raw_qdot=qdot)
 
     def _fallback(self, J: np.ndarray, b: np.ndarray, lb: np.ndarray, ub: np.ndarray,
                   exc: Exception, iterations: int = 0) -> ControlResult:
@@ -311,7 +349,8 @@ class QpController(Controller):
         if not np.all(np.isfinite(qdot)):
             qdot = np.zeros(self.model.nq)
         what = exc if isinstance(exc, NoSolutionFound) else f"{type(exc).__name__}: {exc}"
-        return ControlResult(np.clip(qdot, lb, ub), f"fallback: {what}", int(iterations))
+        return ControlResult(np.clip(qdot, lb, ub), f"fallback: {what}", int(iterations),
+                             raw_qdot=qdot)
 
     def _solve_strict(self, state: TickState) -> ControlResult:
         """Two stages (see the module docstring), on the plain rows (not the fast soft path)."""
@@ -320,13 +359,17 @@ class QpController(Controller):
         secondary = self.tasks.secondary_rows(self.model, state)
         status = "solved"
         try:
-            d, qdot1, iters = self._gaze_optimum(gaze, lb, ub)
+            self._stage2_answer = None
+            d, _, iters = self._gaze_optimum(gaze, lb, ub, secondary)
+            left = self.settings.max_iter - iters  # of the tick's budget (not proxsuite's)
             try:
-                left = self.settings.max_iter - iters  # of the tick's budget (not proxsuite's)
-                if left < 1 and self._stage2 is not None and self.solver != "proxsuite":
-                    raise capped(self.solver, f"stage 1 used the tick's {iters} iterations")
-                qdot = self._secondary_in_nullspace(gaze.A, d, secondary, lb, ub, left)
-                iters += self._stage2.iterations if self._stage2 else 0
+                if self._stage2_answer is not None:  # stage 2 already ran with d = ẋ
+                    qdot = self._stage2_answer
+                else:
+                    if left < 1 and self._stage2 is not None and self.solver != "proxsuite":
+                        raise capped(self.solver, f"stage 1 used the tick's {iters} iterations")
+                    qdot = self._secondary_in_nullspace(gaze.A, d, secondary, lb, ub, left)
+                    iters += self._stage2.iterations if self._stage2 else 0
             except Exception as exc:
                 # When bounds pin the gaze optimum, stage 2's feasible set is a thin face that
                 # a first-order solver may not converge on (or reach within its cap); q̇₁ is
@@ -335,9 +378,9 @@ class QpController(Controller):
                 iters += self._stage2.iterations if self._stage2 and left >= 1 else 0
                 what = exc if isinstance(exc, NoSolutionFound) else f"{type(exc).__name__}: {exc}"
                 status = f"fallback: stage 2: {what}; gaze-optimal stage-1 command"
-                qdot = qdot1
+                qdot = self._stage1_raw
             if not np.all(np.isfinite(qdot)):
                 raise NoSolutionFound(self.solver, "non-finite solution")
         except Exception as exc:  # any solver fault (status, exception): send the safe command
             return self._fallback(gaze.A, gaze.b, lb, ub, exc, self._stage1.iterations)
-        return ControlResult(np.clip(qdot, lb, ub), status, iters)
+        return ControlResult(np.clip(qdot, lb, ub), status, iters, raw_qdot=qdot)
