@@ -265,15 +265,21 @@ def test_osqp_fast_tick_is_as_optimal_as_the_reference(reference, case, settings
 
 
 def test_the_recorded_runs_exercise_the_bounds(reference):
-    """The fixture is only worth something if limits are active in it."""
+    """The fixture is only worth something if limits are active in it: head pitch's q̇ sits on
+    its position bound (the braking bound toward the ±0.2 rad limit, below the speed limit) in
+    many recorded ticks."""
     case = "nodding_limited"
     q = reference[f"{case}/q"]
     s = _build(case, "qp_soft_osqp")
     i = s.model.index("head_pitch")
     qdot = reference[f"{case}/qp_soft_osqp/qdot"]
-    nxt = q[:, i] + qdot[:, i] * s.controller.dt
-    assert np.sum(np.abs(nxt - s.model.upper[i]) < 1e-7) + \
-        np.sum(np.abs(nxt - s.model.lower[i]) < 1e-7) >= 10
+    vmax = s.model.velocity_limit[i]
+    on_bound = 0
+    for qk, vk in zip(q, qdot, strict=True):
+        lb, ub = s.controller.velocity_bounds(qk)
+        for b in (lb[i], ub[i]):
+            on_bound += abs(vk[i] - b) < 1e-7 and abs(b) < vmax - 1e-9
+    assert on_bound >= 10
 
 
 def test_the_fixture_names_the_commit_that_recorded_it(reference):
