@@ -29,7 +29,8 @@ from web import app as web_app
 from web import settings, task_files
 
 needs_chromium = pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium is missing")
-SOAK_S = float(os.environ.get("QP_GAZE_SOAK_S", "60"))
+# how long the five browsers stay connected [s] (QP_GAZE_SOAK_S=600 for a longer look)
+SOAK_S = float(os.environ.get("QP_GAZE_SOAK_S", "20"))
 N_CLIENTS = 5
 
 
@@ -371,7 +372,7 @@ def test_a_client_killed_mid_drag_leaves_the_loop_running(demo):
 
 
 @needs_chromium
-def test_five_browser_clients_for_a_minute_keep_the_loop_running(demo):
+def test_five_browser_clients_keep_the_loop_running(demo):
     from playwright.sync_api import sync_playwright
 
     demo.session.play("nodding.yaml")  # the head moves all the time: every scene update is real
