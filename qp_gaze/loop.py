@@ -212,7 +212,7 @@ class Loop:
         # wherever it is kept)
         finite, overshoot, rate_limited = safety_layer(  # the controllers' bounds
             self.q, np.asarray(res.qdot, float), m.lower, m.upper, m.velocity_limit,
-            m.deceleration_limit, m.servo_lag, self.dt, n, qdot, lb, ub, qdot)
+            m.deceleration_limit, m.servo_lag, m.stop_margin, self.dt, n, qdot, lb, ub, qdot)
         asked = np.asarray(res.asked, float)
         violations = (count_beyond(self.q, asked, m.lower, m.upper, self.dt, ASKED_TOL)
                       if _all_finite(asked, asked) else 0)

@@ -132,6 +132,7 @@ class HeadModel:
         position_limits_rad: dict[str, tuple[float, float]] | None = None,
         velocity_limits_rad_s: dict[str, float] | None = None,
         deceleration_limits_rad_s2: dict[str, float] | None = None,
+        stop_margin_rad: float = 0.0,
         deceleration_rad_s2: dict[str, float] | None = None,
         servo_lag_s: dict[str, float] | None = None,
         source: str | None = None,
@@ -263,6 +264,15 @@ class HeadModel:
                 raise ModelError(src, f"limits.deceleration_rad_s2.{name}",
                                  "a virtual length has no servo")
             self.deceleration_limit[i] = min(float(v), self.deceleration_limit[i])
+        #: how far inside its limits each head joint brakes to stop [rad] (0: the virtual
+        #: lengths) — qp_gaze.kernels.safety.velocity_bounds
+        self.stop_margin = np.zeros(self.nq)
+        self.stop_margin[:self.n_joints] = float(stop_margin_rad)
+        narrow = [n for i, n in enumerate(self.joint_names)
+                  if self.upper[i] - self.lower[i] <= 2.0 * self.stop_margin[i]]
+        if narrow:
+            raise ModelError(src, "limits.stop_margin_rad", f"{stop_margin_rad} rad leaves no "
+                             f"range to {narrow}: must be below half of their range")
 
         self.rest = np.zeros(self.nq)
         self.rest[self.n_joints:] = 1.0
@@ -328,6 +338,7 @@ class HeadModel:
             position_limits_rad=dict(limits.position_rad) if limits else None,
             velocity_limits_rad_s=dict(limits.velocity_rad_s) if limits else None,
             deceleration_limits_rad_s2=dict(limits.deceleration_rad_s2) if limits else None,
+            stop_margin_rad=limits.stop_margin_rad if limits else 0.0,
             deceleration_rad_s2=robot.deceleration_rad_s2,
             servo_lag_s=robot.servo_lag_s,
             source=source,

@@ -8,6 +8,7 @@ limits:                  # narrower than the URDF's, for experiments
   position_rad: {}       # joint: [lower, upper]
   velocity_rad_s: {}     # joint: max speed
   deceleration_rad_s2: {}  # joint: max braking deceleration (below the robot file's)
+  stop_margin_rad: 0.002   # every head joint brakes to stop this far inside its limits [rad]
 
 controller:
   mode: qp               # qp | pinv | placo

@@ -141,6 +141,8 @@ def test_safety_layer_clips_and_counts_like_the_numpy_rule():
     amax = rng.uniform(5.0, 500.0, n)
     amax[7:] = np.inf  # the virtual lengths: no braking bound
     lag = rng.uniform(0.0, 0.05, n)
+    stop = rng.uniform(0.0, 0.01, n)
+    stop[7:] = 0.0
     lb, ub, out = np.empty(n), np.empty(n), np.empty(n)
     asked_total = braked = windowed = 0
     prev = np.zeros(n)
@@ -149,14 +151,15 @@ def test_safety_layer_clips_and_counts_like_the_numpy_rule():
         qdot = rng.normal(0, 4.0, n)
         if k % 50 == 0:
             qdot[3] = np.nan
-        finite, overshoot, limited = safety_layer(q, qdot, lower, upper, vmax, amax, lag, dt,
-                                                  7, prev, lb, ub, out)
+        finite, overshoot, limited = safety_layer(q, qdot, lower, upper, vmax, amax, lag, stop,
+                                                  dt, 7, prev, lb, ub, out)
         tau = dt + lag
         with np.errstate(invalid="ignore"):
-            brake_hi = np.where(upper > q, np.sqrt((amax * tau) ** 2 + 2 * amax *
-                                                   np.maximum(upper - q, 0)) - amax * tau, 0.0)
-            brake_lo = np.where(q > lower, np.sqrt((amax * tau) ** 2 + 2 * amax *
-                                                   np.maximum(q - lower, 0)) - amax * tau, 0.0)
+            m_hi, m_lo = upper - q - stop, q - lower - stop  # to the stop margins
+            brake_hi = np.where(m_hi > 0, np.sqrt((amax * tau) ** 2 + 2 * amax *
+                                                  np.maximum(m_hi, 0)) - amax * tau, 0.0)
+            brake_lo = np.where(m_lo > 0, np.sqrt((amax * tau) ** 2 + 2 * amax *
+                                                  np.maximum(m_lo, 0)) - amax * tau, 0.0)
         brake_hi[7:] = brake_lo[7:] = np.inf
         ref_ub = np.minimum(np.clip((upper - q) / dt, -vmax, vmax), brake_hi)
         ref_lb = np.minimum(np.maximum(np.clip((lower - q) / dt, -vmax, vmax), -brake_lo),
@@ -203,3 +206,21 @@ def test_a_servo_braking_at_its_bound_stops_inside_the_limit():
         assert v * tau + v * v / (2 * a) == pytest.approx(m, rel=1e-9)
     assert braking_speed(0.0, 10.0, 0.01) == 0.0 and braking_speed(-1.0, 10.0, 0.01) == 0.0
     assert braking_speed(0.1, np.inf, 0.01) == np.inf
+
+
+def test_a_joint_brakes_to_stop_its_stop_margin_inside_the_limit():
+    """With a stop margin s, the braking bound is v_brake(m − s): 0 toward the limit from s
+    inside it on (a joint pushed there is not driven further), the speed limit far from it,
+    and away from the limit always free."""
+    from qp_gaze.kernels.safety import braking_speed, velocity_bounds
+
+    lower, upper = np.array([-0.5]), np.array([0.5])
+    vmax, amax, lag, dt = np.array([3.0]), np.array([10.0]), np.array([0.05]), 0.01
+    lb, ub = np.empty(1), np.empty(1)
+    for s in (0.0, 0.002):
+        stop = np.array([s])
+        for q0 in (0.5 - s, 0.5 - s / 2):
+            velocity_bounds(np.array([q0]), lower, upper, vmax, amax, lag, stop, dt, lb, ub)
+            assert ub[0] == 0.0 and lb[0] < -0.1
+        velocity_bounds(np.array([0.4]), lower, upper, vmax, amax, lag, stop, dt, lb, ub)
+        assert ub[0] == pytest.approx(braking_speed(0.1 - s, 10.0, dt + 0.05), rel=1e-12)

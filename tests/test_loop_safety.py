@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 from qp_gaze.loop import Loop
 from tests.conftest import KINEMATIC, TASKS, make_system
@@ -64,8 +65,8 @@ def test_a_joint_beyond_its_limit_is_pulled_back_and_that_is_no_violation():
 
 def _reference_bounds(m, q, dt, prev):
     """The bounds the sim may receive, in numpy (independent of qp_gaze.kernels.safety):
-    velocity, position one tick ahead, braking distance, then the rate window around the
-    previous command."""
+    velocity, position one tick ahead, braking distance (to stop the stop margin inside), then the
+    rate window around the previous command."""
     v, a, tau = m.velocity_limit, m.deceleration_limit, dt + m.servo_lag
     lo = np.clip((m.lower - q) / dt, -v, v)
     hi = np.clip((m.upper - q) / dt, -v, v)
@@ -76,8 +77,8 @@ def _reference_bounds(m, q, dt, prev):
         s = np.sqrt((aa * tau) ** 2 + 2 * aa * np.maximum(margin, 0.0)) - aa * tau
         return np.where(finite, np.where(margin > 0, s, 0.0), np.inf)
 
-    hi = np.minimum(hi, brake(m.upper - q))
-    lo = np.minimum(np.maximum(lo, -brake(q - m.lower)), hi)
+    hi = np.minimum(hi, brake(m.upper - q - m.stop_margin))  # to stop its margin inside
+    lo = np.minimum(np.maximum(lo, -brake(q - m.lower - m.stop_margin)), hi)
     step = np.where(finite, aa * dt, np.inf)
     return (np.where(finite, np.clip(prev - step, lo, hi), lo),
             np.where(finite, np.clip(prev + step, lo, hi), hi))
@@ -200,3 +201,24 @@ def test_the_log_holds_what_was_sent_under_a_nodding_disturbance():
     np.testing.assert_array_equal(np.array([c[1] for c in calls]), qdot)
     i = s.model.index("neck_pitch")
     assert np.max(np.abs(qdot[:, i])) > 0.5  # the disturbance did move the joint
+
+
+@pytest.mark.parametrize("mode", ["qp", "pinv", "placo"])
+def test_a_joint_driven_into_its_limit_stops_its_stop_margin_inside(mode):
+    """limits.stop_margin_rad (2 mrad by default): the kinematic head pitch, driven at a
+    target below its tight limit, comes to rest that far inside it, not on it — whatever the
+    controller (qp and placo by their own bounds, pinv by the safety layer)."""
+    s = make_system(overrides=[*KINEMATIC, "limits.position_rad.head_pitch=[-0.05,0.05]",
+                               "scenario.position_m=[1.0,0.0,0.9]"], mode=mode)
+    i = s.model.index("head_pitch")
+    margin = s.model.stop_margin[i]
+    assert margin == pytest.approx(0.002)
+    loop = Loop(s)
+    qs = []
+    for _ in range(300):
+        loop.tick()
+        qs.append(loop.q[i])
+    qs = np.asarray(qs)
+    to_limit = np.minimum(qs - s.model.lower[i], s.model.upper[i] - qs)
+    assert to_limit.min() >= margin - 1e-9
+    assert to_limit[-1] < margin + 5e-4  # it did go there

@@ -93,7 +93,7 @@ class Controller(ABC):
         the rate window around :attr:`last_command` if there is one."""
         m = self.model
         velocity_bounds(np.asarray(q, float), m.lower, m.upper, self._v, m.deceleration_limit,
-                        m.servo_lag, self.dt, self._lb, self._ub)
+                        m.servo_lag, m.stop_margin, self.dt, self._lb, self._ub)
         if self.last_command is not None:
             rate_window(self.last_command, m.deceleration_limit, self.dt, self._lb, self._ub)
         return self._lb, self._ub

@@ -1,13 +1,14 @@
 """The velocity bounds every controller honours, and the loop's safety layer, compiled.
 
-    lb = max(clip((q_lo − q)/dt, −v, v), −v_brake(q − q_lo)),
-    ub = min(clip((q_hi − q)/dt, −v, v),  v_brake(q_hi − q))
+    lb = max(clip((q_lo − q)/dt, −v, v), −v_brake(q − q_lo − s)),
+    ub = min(clip((q_hi − q)/dt, −v, v),  v_brake(q_hi − q − s))
 
 are the bounds on q̇ that keep q + q̇·dt inside the position limits, |q̇| ≤ v, and the joint able
-to stop before each limit. The braking bound: a servo that decelerates at most at a [rad/s²]
-and takes up a velocity change τ_s [s] late (its response lag), commanded q̇ for one tick dt,
-travels v·τ + v²/(2a) before it stands still (τ = dt + τ_s); inside a margin m to the limit
-that is ≤ m for
+to stop a stop margin s before each limit (``limits.stop_margin_rad``: room for what the other
+joints' motion pushes a servo standing at its limit — 1.4 mrad in placo's soak without it).
+The braking bound: a servo that decelerates at most at a [rad/s²] and takes up a velocity
+change τ_s [s] late (its response lag), commanded q̇ for one tick dt, travels v·τ + v²/(2a)
+before it stands still (τ = dt + τ_s); inside a margin m to the limit that is ≤ m for
 
     v_brake(m) = √((a·τ)² + 2·a·m) − a·τ        (≈ √(2·a·m) far from the limit, ≤ m/τ near it)
 
@@ -40,16 +41,16 @@ def braking_speed(margin: float, decel: float, tau: float) -> float:
 
 @njit(cache=True)
 def velocity_bounds(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, vmax: np.ndarray,
-                    amax: np.ndarray, lag: np.ndarray, dt: float, lb: np.ndarray,
-                    ub: np.ndarray) -> None:
+                    amax: np.ndarray, lag: np.ndarray, stop: np.ndarray, dt: float,
+                    lb: np.ndarray, ub: np.ndarray) -> None:
     """lb, ub ← the bounds above, for q [rad or m], limits, v [rad/s or m/s], a [rad/s² or
-    m/s²], servo lags [s] and dt [s]."""
+    m/s²], servo lags [s], stop margins [rad or m] and dt [s]."""
     for i in range(q.shape[0]):
         lo = min(max((lower[i] - q[i]) / dt, -vmax[i]), vmax[i])
         hi = min(max((upper[i] - q[i]) / dt, -vmax[i]), vmax[i])
         tau = dt + lag[i]
-        lo = max(lo, -braking_speed(q[i] - lower[i], amax[i], tau))
-        hi = min(hi, braking_speed(upper[i] - q[i], amax[i], tau))
+        lo = max(lo, -braking_speed(q[i] - lower[i] - stop[i], amax[i], tau))
+        hi = min(hi, braking_speed(upper[i] - q[i] - stop[i], amax[i], tau))
         lb[i] = min(lo, hi)  # beyond one limit, the other's braking bound does not bind
         ub[i] = hi
 
@@ -96,9 +97,9 @@ def count_beyond(q: np.ndarray, qdot: np.ndarray, lower: np.ndarray, upper: np.n
 
 @njit(cache=True)
 def safety_layer(q: np.ndarray, qdot: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                 vmax: np.ndarray, amax: np.ndarray, lag: np.ndarray, dt: float, n_joints: int,
-                 prev: np.ndarray, lb: np.ndarray, ub: np.ndarray, out: np.ndarray
-                 ) -> tuple[bool, float, int]:
+                 vmax: np.ndarray, amax: np.ndarray, lag: np.ndarray, stop: np.ndarray,
+                 dt: float, n_joints: int, prev: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+                 out: np.ndarray) -> tuple[bool, float, int]:
     """out ← qdot clipped into the bounds and the rate window around the previous command
     ``prev`` (:func:`window`; zeros, inside them, if qdot is not finite); lb, ub ← them.
     ``prev`` may be ``out`` itself (it is read before out is written).
@@ -112,7 +113,7 @@ def safety_layer(q: np.ndarray, qdot: np.ndarray, lower: np.ndarray, upper: np.n
     finite = True
     for i in range(n):
         finite = finite and math.isfinite(qdot[i])
-    velocity_bounds(q, lower, upper, vmax, amax, lag, dt, lb, ub)
+    velocity_bounds(q, lower, upper, vmax, amax, lag, stop, dt, lb, ub)
     overshoot = -math.inf
     limited = 0
     for i in range(n):

@@ -69,7 +69,7 @@ _KP = 27  # where the gaze task's kp sits in P (its pull-back beyond reach), −
 _WPREV = 28  # the last command sent (the rate window's centre; NaN: no window)
 _HEADER = 29
 _LAYOUT = 12  # ints per task: code, shape, p0, p1, cf0, cf1, ci0, ci1, f0, f1, weight, j0
-N_CONST = 7  # rows of the joint constants: lower, upper, v_max, λ·W, rest, a_max, lag
+N_CONST = 8  # rows of the joint constants: lower, upper, v_max, λ·W, rest, a_max, lag, stop
 
 
 @njit(cache=True)
@@ -130,8 +130,8 @@ def prepare(q, r, rdot, t, dt, ki, kf, ws) -> int:
         s[S_R + a] = r[a]
         s[S_RDOT + a] = rdot[a]
     tips_jacobian(q, rows_f, rows_i, pose, x, J)
-    velocity_bounds(q, const[0], const[1], const[2], const[5], const[6], dt, bounds[0],
-                    bounds[1])
+    velocity_bounds(q, const[0], const[1], const[2], const[5], const[6], const[7], dt,
+                    bounds[0], bounds[1])
     prev = ws[ki[_WPREV]:ki[_WPREV] + q.shape[0]]
     for i in range(q.shape[0]):  # (no window where prev is NaN)
         bounds[0, i], bounds[1, i] = window(prev[i], const[5, i], dt, bounds[0, i], bounds[1, i])
@@ -402,7 +402,8 @@ class SoftTick:
         self.chain = Chain.from_pinocchio(model.pin_model, columns, ids)
         n_rows, nf, m = self.chain.rows_f.shape[0], len(frames), 3 * len(model.eyes)
         const = np.array([model.lower, model.upper, model.velocity_limit, damping * W,
-                          model.rest, model.deceleration_limit, model.servo_lag], dtype=float)
+                          model.rest, model.deceleration_limit, model.servo_lag,
+                          model.stop_margin], dtype=float)
         ki = np.zeros(_HEADER, np.int64)
         ki[[_N, _NROWS, _NF, _M, _NT, _NFF, _MAXROWS]] = (n, n_rows, nf, m, len(order),
                                                           len(tasks.feedforward), max_rows)

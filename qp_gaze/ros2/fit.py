@@ -72,7 +72,8 @@ def warm_up(system: Any) -> None:
     system.controller.reset()
     dt = 1.0 / system.cfg.controller.rate_hz
     safety_layer(q, np.zeros(m.nq), m.lower, m.upper, m.velocity_limit, m.deceleration_limit,
-                 m.servo_lag, dt, m.n_joints, np.zeros(m.nq), *np.empty((3, m.nq)))
+                 m.servo_lag, m.stop_margin, dt, m.n_joints, np.zeros(m.nq),
+                 *np.empty((3, m.nq)))
     count_beyond(q, np.zeros(m.nq), m.lower, m.upper, dt, VIOLATION_TOL)
 
 
