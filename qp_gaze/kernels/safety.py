@@ -5,7 +5,7 @@
 
 are the bounds on q̇ that keep q + q̇·dt inside the position limits, |q̇| ≤ v, and the joint able
 to stop a stop margin s before each limit (``limits.stop_margin_rad``: room for what the other
-joints' motion pushes a servo standing at its limit — 1.4 mrad in placo's soak without it).
+joints' motion pushes a servo standing at its limit; qp's soak overshoot 0.48 → 0.18 mrad).
 The braking bound: a servo that decelerates at most at a [rad/s²] and takes up a velocity
 change τ_s [s] late (its response lag), commanded q̇ for one tick dt, travels v·τ + v²/(2a)
 before it stands still (τ = dt + τ_s); inside a margin m to the limit that is ≤ m for
