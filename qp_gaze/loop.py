@@ -25,15 +25,15 @@ from numba import njit
 from qp_gaze.behaviour import Behaviour
 from qp_gaze.camera import project
 from qp_gaze.controllers import ControlResult
-from qp_gaze.kernels.safety import count_beyond, safety_layer
+from qp_gaze.kernels.safety import count_beyond, count_outside, safety_layer
 from qp_gaze.perception.imu import Imu
 from qp_gaze.perception.stabiliser import Stabiliser
 from qp_gaze.system import System
 
 VIOLATION_TOL = 1e-9  # [rad or m] a command sent beyond a limit by more than this is a violation
-# [rad or m] a solver's raw answer beyond a limit by more than this counts as asked past it:
-# the QP solvers meet their bounds to their tolerance (eps_abs 1e-7 rad/s: 1e-9 rad a tick),
-# the exact ones (boxqp, daqp) to round-off
+# [rad/s or m/s] a solver's raw answer outside its bounds (speed, position, braking to the stop
+# margin) by more than this counts as asked past them: the QP solvers meet their bounds to their
+# tolerance (eps_abs 1e-7), the exact ones (boxqp, daqp) to round-off
 ASKED_TOL = 1e-6
 
 
@@ -86,8 +86,8 @@ class LoopStats:
     """Counters kept every tick, with or without the full log (for long soaks)."""
 
     ticks: int = 0
-    # entries of q + q̇·dt past a limit by > ASKED_TOL in the controller's raw answer (its
-    # solver's, before any clipping: ControlResult.raw_qdot)
+    # entries of the controller's raw answer (its solver's, before any clipping:
+    # ControlResult.raw_qdot) outside the speed, position and braking bounds by > ASKED_TOL
     limit_violations: int = 0
     # entries of q + q̇·dt past a limit by > VIOLATION_TOL in the array given to the sim (the
     # disturbance's override included; must be 0)
@@ -128,6 +128,7 @@ class Loop:
         self._next_vision = 0.0
         self.estimate = None  # the perception's latest Estimate
         self._lb, self._ub = np.empty(m.nq), np.empty(m.nq)  # this tick's bounds on q̇
+        self._lb0, self._ub0 = np.empty(m.nq), np.empty(m.nq)  # … without the rate window
         self._qdot = np.zeros(m.nq)  # this tick's command; the last one sent between ticks
         true_intr = getattr(system.sim, "camera_intrinsics", None)  # MuJoCo: what it renders
         self._true_intrinsics = {c: true_intr(c) if true_intr is not None else m.cameras[c]
@@ -214,7 +215,9 @@ class Loop:
             self.q, np.asarray(res.qdot, float), m.lower, m.upper, m.velocity_limit,
             m.deceleration_limit, m.servo_lag, m.stop_margin, self.dt, n, qdot, lb, ub, qdot)
         asked = np.asarray(res.asked, float)
-        violations = (count_beyond(self.q, asked, m.lower, m.upper, self.dt, ASKED_TOL)
+        violations = (count_outside(self.q, asked, m.lower, m.upper, m.velocity_limit,
+                                    m.deceleration_limit, m.servo_lag, m.stop_margin, self.dt,
+                                    ASKED_TOL, self._lb0, self._ub0)
                       if _all_finite(asked, asked) else 0)
         if not finite:
             self.stats.nonfinite_commands += 1

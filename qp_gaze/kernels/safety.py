@@ -96,6 +96,21 @@ def count_beyond(q: np.ndarray, qdot: np.ndarray, lower: np.ndarray, upper: np.n
 
 
 @njit(cache=True)
+def count_outside(q: np.ndarray, qdot: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                  vmax: np.ndarray, amax: np.ndarray, lag: np.ndarray, stop: np.ndarray,
+                  dt: float, tol: float, lb: np.ndarray, ub: np.ndarray) -> int:
+    """Entries of q̇ outside the bounds of :func:`velocity_bounds` (speed, position one tick
+    ahead, braking to the stop margin; not the rate window) by more than ``tol`` [rad/s or
+    m/s]: what a command *asks* that no controller may be given; lb, ub ← those bounds."""
+    velocity_bounds(q, lower, upper, vmax, amax, lag, stop, dt, lb, ub)
+    n = 0
+    for i in range(qdot.shape[0]):
+        if qdot[i] < lb[i] - tol or qdot[i] > ub[i] + tol:
+            n += 1
+    return n
+
+
+@njit(cache=True)
 def safety_layer(q: np.ndarray, qdot: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                  vmax: np.ndarray, amax: np.ndarray, lag: np.ndarray, stop: np.ndarray,
                  dt: float, n_joints: int, prev: np.ndarray, lb: np.ndarray, ub: np.ndarray,
@@ -106,9 +121,10 @@ def safety_layer(q: np.ndarray, qdot: np.ndarray, lower: np.ndarray, upper: np.n
 
     Returns (qdot finite, the largest excess of a head joint beyond its limit [rad or m],
     negative when inside, the entries the rate window changed: inside the velocity, position
-    and braking bounds but too far from the previous command). What a command asked and what
-    was sent beyond a limit are counted by the caller with :func:`count_beyond`, on the
-    controller's raw answer and on the array that goes to the robot."""
+    and braking bounds but too far from the previous command). What a command asked outside the
+    bounds (:func:`count_outside`, on the controller's raw answer) and what was sent beyond a
+    limit (:func:`count_beyond`, on the array that goes to the robot) are counted by the
+    caller."""
     n = q.shape[0]
     finite = True
     for i in range(n):
