@@ -9,7 +9,6 @@ import os
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering (before mujoco is imported)
@@ -23,27 +22,10 @@ from qp_gaze.perception import worker as worker_mod
 from qp_gaze.perception.segment import segment_tracked
 from qp_gaze.perception.worker import CameraWorker
 from qp_gaze.system import build
+from tests.processes import gone, wait_gone
 
 ROOT = Path(__file__).resolve().parents[1]
 RENDERED = ["sim.kind=mujoco", "perception.mode=rendered"]
-
-
-def _gone(pid: int) -> bool:
-    """The process has exited (no such process, or a zombie nobody reaped yet)."""
-    try:
-        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] in ("Z", "X")
-    except FileNotFoundError:
-        return True
-
-
-def _wait_gone(pid: int, timeout_s: float = 30.0) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if _gone(pid):
-            return True
-        time.sleep(0.05)
-    return _gone(pid)
 
 
 @pytest.fixture(scope="module")
@@ -123,22 +105,22 @@ def test_workers_stop_when_closed_or_collected_and_never_pile_up(system):
     pid = a.pid
     a.close()
     a.close()  # idempotent
-    assert not a.alive and _gone(pid)
+    assert not a.alive and gone(pid)
     with pytest.raises(RuntimeError, match="closed"):
         a.submit(sim.render_state(), None)
     b = CameraWorker(*args)
     pid = b.pid
     del b
     gc.collect()
-    assert _wait_gone(pid)
+    assert wait_gone(pid)
     workers = [CameraWorker(*args) for _ in range(worker_mod.MAX_WORKERS + 1)]
     try:
-        assert not workers[0].alive and _gone(workers[0].pid)  # the oldest made room
+        assert not workers[0].alive and gone(workers[0].pid)  # the oldest made room
         assert all(w.alive for w in workers[1:])
     finally:
         for w in workers:
             w.close()
-    assert all(_gone(w.pid) for w in workers)
+    assert all(gone(w.pid) for w in workers)
 
 
 def test_a_worker_exits_when_its_parent_dies():
@@ -157,7 +139,7 @@ def test_a_worker_exits_when_its_parent_dies():
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                          check=True, timeout=300)
     pid = int(out.stdout.split()[-1])
-    assert _wait_gone(pid), f"orphaned render worker {pid} still running"
+    assert wait_gone(pid), f"orphaned render worker {pid} still running"
 
 
 def test_worker_errors_are_reported_with_the_cause(system):

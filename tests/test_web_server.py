@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from tests.browser import wait_for
+from tests.processes import wait_gone
 from web import app as web_app
 from web import render_worker, settings
 
@@ -285,19 +286,7 @@ def test_the_render_worker_exits_when_its_parent_dies():
     pid = int(parent.stdout.readline())
     assert parent.wait(timeout=120) == 0
     parent.stdout.close()
-    end = time.monotonic() + 60
-    while time.monotonic() < end and not _gone(pid):
-        time.sleep(0.1)
-    assert _gone(pid), f"orphaned render worker {pid} still running"
-
-
-def _gone(pid: int) -> bool:
-    """The process has exited (no such process, or a zombie nobody reaped yet)."""
-    try:
-        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] in ("Z", "X")
-    except FileNotFoundError:
-        return True
+    assert wait_gone(pid, 60.0), f"orphaned render worker {pid} still running"
 
 
 def test_main_rejects_a_bad_task_file(tmp_path, capsys):
