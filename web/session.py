@@ -18,6 +18,7 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -544,6 +545,18 @@ class Session:
         choice(mode, PERCEPTION_MODES, "perception")
         self._load_and_report(self.tasks_path, play=self.playing is not None, perception=mode)
 
+    def _reload_or_restore(self, before: dict[str, Any]) -> None:
+        """Restart the current file with the session's settings; if that fails, put the
+        attributes in ``before`` back (name → value), show the settings and re-raise."""
+        try:
+            self._load_and_report(self.tasks_path, play=self.playing is not None,
+                                  perception=self.perception_mode)
+        except (QpGazeError, ValueError):
+            for name, value in before.items():
+                setattr(self, name, value)
+            self.show_settings()
+            raise
+
     # ------------------------------------------------------------------ model errors, calibration
 
     def set_model_errors(self, on) -> None:
@@ -553,17 +566,11 @@ class Session:
         on = flag(on, "model errors")
         if on == self.model_errors:
             return
-        before = (self.model_errors, self.use_calibration)
+        before = {"model_errors": self.model_errors, "use_calibration": self.use_calibration}
         self.model_errors = on
         if not on:
             self.use_calibration = False
-        try:
-            self._load_and_report(self.tasks_path, play=self.playing is not None,
-                                  perception=self.perception_mode)
-        except (QpGazeError, ValueError):
-            self.model_errors, self.use_calibration = before
-            self.show_settings()
-            raise
+        self._reload_or_restore(before)
         self.message = ("model errors on the simulated head (links ±3 mm, joint zeros ±1°, "
                         "mounts ±1°, focal ±2 %, principal points ±5 px)" if on else
                         "model errors off")
@@ -584,13 +591,7 @@ class Session:
                                                                   or before[0]):
             self.show_settings()
             return
-        try:
-            self._load_and_report(self.tasks_path, play=self.playing is not None,
-                                  perception=self.perception_mode)
-        except (QpGazeError, ValueError):
-            self.base_walking, self.base_scale = before
-            self.show_settings()
-            raise
+        self._reload_or_restore({"base_walking": before[0], "base_scale": before[1]})
         self.message = (f"walking base × {self.base_scale:g}" if self.base_walking
                         else "base fixed")
         self.show_settings()
