@@ -521,9 +521,10 @@ class Perception:
             if self.foveal:
                 uv_n = self._narrow_rendered(sim)
         if getattr(sim, "base_moving", False):  # the model's poses are in the base frame
-            poses_to_world(chain.pose, self._cam_idx, *sim.base_pose())
+            R_wb, p_wb = sim.base_pose()
+            poses_to_world(chain.pose, self._cam_idx, R_wb, p_wb)
             if self.foveal:
-                poses_to_world(chain.pose, self._fov_idx, *sim.base_pose())
+                poses_to_world(chain.pose, self._fov_idx, R_wb, p_wb)
         # foveal: the narrow pair's point once both narrow cameras see the target
         fov = self.foveal and bool(np.isfinite(uv_n).all())
         if fov:  # … and meet ahead within foveal_max_depth_m (the module docstring)
@@ -639,9 +640,7 @@ class Perception:
         for i, (name, cam) in enumerate(zip(self.cameras, self.intrinsics, strict=True)):
             if i == 0 and parallel:
                 continue
-            image = sim.render(name, cam.width, cam.height, skybox=False)
-            blobs[i] = segment_tracked(image, self._last_bbox[i], self.hsv_low, self.hsv_high,
-                                       self.min_blob_px)
+            blobs[i] = self._render_blob(sim, name, cam, i)
         if parallel:
             blobs[0] = worker.result()[0]
         for i, blob in enumerate(blobs):
@@ -656,14 +655,18 @@ class Perception:
         the wide ones; NaN rows where not seen)."""
         uv = _NAN2.copy()
         for i, name in enumerate(self.narrow):
-            cam = self.model.cameras[name]
-            image = sim.render(name, cam.width, cam.height, skybox=False)
-            blob = segment_tracked(image, self._last_bbox[2 + i], self.hsv_low, self.hsv_high,
-                                   self.min_blob_px)
+            blob = self._render_blob(sim, name, self.model.cameras[name], 2 + i)
             self._last_bbox[2 + i] = blob.bbox if blob is not None else None
             if blob is not None:
                 uv[i] = blob.uv
         return uv
+
+    def _render_blob(self, sim: Any, name: str, cam: PinholeCamera, slot: int) -> Blob | None:
+        """Camera ``name`` rendered here and segmented, searched first where its last blob was
+        (``_last_bbox[slot]``; the caller records the new one)."""
+        image = sim.render(name, cam.width, cam.height, skybox=False)
+        return segment_tracked(image, self._last_bbox[slot], self.hsv_low, self.hsv_high,
+                               self.min_blob_px)
 
     # ------------------------------------------------------------------ control-rate readout
 
