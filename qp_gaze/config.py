@@ -102,9 +102,12 @@ class RobotConfig(_Strict):
     # what each joint's servo can do (robots/generate.py writes them from the MJCF): the
     # deceleration its effort limit gives at its largest inertia [rad/s² or m/s²], and its
     # response lag (kv + damping)/kp [s]; they bound q̇ by the braking distance to each limit
-    # (qp_gaze.kernels.safety). A joint not listed has no braking bound.
+    # (qp_gaze.kernels.safety). A joint not listed has no braking bound. The deflection [rad
+    # or m]: how far the others' accelerations can push its servo holding still — it stops at
+    # least that far inside its limits (raising limits.stop_margin_rad for it; unlisted: 0).
     deceleration_rad_s2: dict[str, PosFloat] = Field(default_factory=dict)
     servo_lag_s: dict[str, NonNegFloat] = Field(default_factory=dict)
+    servo_deflection_rad: dict[str, NonNegFloat] = Field(default_factory=dict)
 
     @field_validator("eyes")
     @classmethod

@@ -135,6 +135,7 @@ class HeadModel:
         stop_margin_rad: float = 0.0,
         deceleration_rad_s2: dict[str, float] | None = None,
         servo_lag_s: dict[str, float] | None = None,
+        servo_deflection_rad: dict[str, float] | None = None,
         source: str | None = None,
         eye_joints: list[str] | None = None,
         calibration: Calibration | None = None,
@@ -250,9 +251,11 @@ class HeadModel:
         #: The robot file describes every servo (those of joints not controlled are unused).
         self.deceleration_limit = np.full(self.nq, np.inf)
         self.servo_lag = np.zeros(self.nq)
+        deflection = np.zeros(self.nq)
         for key, values, out in (("deceleration_rad_s2", deceleration_rad_s2,
                                   self.deceleration_limit),
-                                 ("servo_lag_s", servo_lag_s, self.servo_lag)):
+                                 ("servo_lag_s", servo_lag_s, self.servo_lag),
+                                 ("servo_deflection_rad", servo_deflection_rad, deflection)):
             for name, v in (values or {}).items():
                 if name not in movable and name not in self.joint_names:
                     raise ModelError(src, f"{key}.{name}", "not a movable joint of the URDF")
@@ -265,14 +268,19 @@ class HeadModel:
                                  "a virtual length has no servo")
             self.deceleration_limit[i] = min(float(v), self.deceleration_limit[i])
         #: how far inside its limits each head joint brakes to stop [rad] (0: the virtual
-        #: lengths) — qp_gaze.kernels.safety.velocity_bounds
+        #: lengths) — qp_gaze.kernels.safety.velocity_bounds: limits.stop_margin_rad, or the
+        #: robot file's servo deflection where that is larger (how far the others' motion can
+        #: push the joint's servo holding still: room it must leave before a limit)
         self.stop_margin = np.zeros(self.nq)
-        self.stop_margin[:self.n_joints] = float(stop_margin_rad)
+        self.stop_margin[:self.n_joints] = np.maximum(float(stop_margin_rad),
+                                                      deflection[:self.n_joints])
         narrow = [n for i, n in enumerate(self.joint_names)
                   if self.upper[i] - self.lower[i] <= 2.0 * self.stop_margin[i]]
         if narrow:
-            raise ModelError(src, "limits.stop_margin_rad", f"{stop_margin_rad} rad leaves no "
-                             f"range to {narrow}: must be below half of their range")
+            margins = {n: float(self.stop_margin[self.joint_names.index(n)]) for n in narrow}
+            raise ModelError(src, "limits.stop_margin_rad", f"{stop_margin_rad} rad (or the "
+                             f"robot file's servo_deflection_rad where larger: {margins}) "
+                             f"leaves no range to {narrow}: must be below half of their range")
 
         self.rest = np.zeros(self.nq)
         self.rest[self.n_joints:] = 1.0
@@ -341,6 +349,7 @@ class HeadModel:
             stop_margin_rad=limits.stop_margin_rad if limits else 0.0,
             deceleration_rad_s2=robot.deceleration_rad_s2,
             servo_lag_s=robot.servo_lag_s,
+            servo_deflection_rad=robot.servo_deflection_rad,
             source=source,
             eye_joints=robot.eye_joints,
             calibration=calibration,

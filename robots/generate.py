@@ -9,8 +9,9 @@ spec produces ``head.urdf`` (ROS / pinocchio), ``head.xml`` (the MuJoCo robot) a
 ``scene.xml`` (floor, lights, skybox, a red mocap ``target``, an occluder and the chessboard of
 ``qp-gaze calibrate``, whose texture ``calibration_board.png`` it writes too) and qp_gaze's
 robot file ``qp_gaze.yaml``, whose cameras' intrinsics and servo figures (the deceleration
-every servo's effort limit can give at once, and the servos' response lag) it computes from the
-MJCF with MuJoCo (:func:`servo_figures`). Masses and
+every servo's effort limit can give at once, the servos' response lag, and how far the others'
+accelerations can push a servo holding still) it computes from the MJCF with MuJoCo
+(:func:`servo_figures`). Masses and
 inertias are computed here from the shapes and their densities; every number is written with
 ``repr`` precision, so the URDF and the MJCF describe the same kinematics to ~1e-16.
 
@@ -666,8 +667,9 @@ def _round(x: float, up: bool) -> float:
     return float(f"{(math.ceil(x / e - 1e-9) if up else math.floor(x / e + 1e-9)) * e:.3g}")
 
 
-def servo_figures(mjcf: str) -> dict[str, tuple[float, float]]:
-    """joint → (braking deceleration [rad/s² or m/s²], servo lag [s]) of an MJCF robot.
+def servo_figures(mjcf: str) -> dict[str, tuple[float, float, float]]:
+    """joint → (braking deceleration [rad/s² or m/s²], servo lag [s], servo deflection [rad or
+    m]) of an MJCF robot.
 
     The deceleration a is what every joint's servo can give *at once*, whatever the others do:
     a joint's effort limit (``actuatorfrcrange``, which caps the sum of its servos' forces)
@@ -679,7 +681,23 @@ def servo_figures(mjcf: str) -> dict[str, tuple[float, float]]:
     ≥ SHARE of, then all by the one factor that makes every budget hold; rounded down. Gravity
     is compensated (``gravcomp``). The lag is the PD servo's time constant (kv + damping)/kp
     [s], rounded up: the time its force takes to take up a velocity change (from the position
-    error it needs), on top of the control tick."""
+    error it needs), on top of the control tick.
+
+    The deflection is how far the others' motion can push a joint whose servo holds still —
+    its set-point fixed, on its stop before a limit: the coupling torque
+    T_i = Σ_{j≠i} |M_ij(q)|·a_j (the others accelerating at their a, the rate window's bound,
+    with the worst signs) through the servo's spring–damper M_ii·δ̈ + (kv + d)·δ̇ + kp·δ = T(t)
+    moves it at most
+
+        δ_i = T_i · ∫|h| = (T_i / kp) · (1 + r) / (1 − r),   r = exp(−π·ζ/√(1 − ζ²))
+
+    (h its impulse response, ∫|h| the total variation of its step response: 1/kp when
+    overdamped, ζ = (kv + d) / (2·√(kp·M_ii)) ≥ 1, r = 0), for any torque of that size and
+    any sign changes — the largest over the configurations, rounded up. It is the effort's
+    other limit: the effort budget above says the servo *can* push back that hard, the
+    deflection how far the joint must first be pushed for a position servo to do so
+    (kp·δ = T). A joint stops at least δ inside each limit (qp_gaze: the stop margin).
+    Velocity-product (Coriolis) torques are not in it."""
     import mujoco
 
     m = mujoco.MjModel.from_xml_string(mjcf)
@@ -705,12 +723,20 @@ def servo_figures(mjcf: str) -> dict[str, tuple[float, float]]:
     scale = np.array([min(effort[i] / need[i] for i in range(m.njnt) if share[i, j] >= SHARE)
                       for j in range(m.njnt)])
     scale *= min(1.0, float(np.min(effort / (inertia @ (scale * single)).max(axis=0))))
+    decel = np.array([_round(scale[j] * single[j], up=False) for j in range(m.njnt)])
+    kp = np.array([float(m.actuator(f"{n}_pos").gainprm[0]) for n in names])
+    kv = np.array([float(m.actuator(f"{n}_vel").gainprm[0]) for n in names])
+    c = kv + m.dof_damping[dof]
+    diag = inertia[:, range(m.njnt), range(m.njnt)]  # samples × joints
+    coupling = inertia @ decel - diag * decel  # T_i = Σ_{j≠i} |M_ij|·a_j, samples × joints
+    zeta = c / (2.0 * np.sqrt(kp * diag))
+    r = np.exp(-math.pi * zeta / np.sqrt(np.maximum(1.0 - zeta * zeta, 1e-300)))
+    r = np.where(zeta < 1.0, r, 0.0)
+    deflection = (coupling / kp * (1.0 + r) / (1.0 - r)).max(axis=0)
     out = {}
     for j, name in enumerate(names):
-        kp = float(m.actuator(f"{name}_pos").gainprm[0])
-        kv = float(m.actuator(f"{name}_vel").gainprm[0])
-        out[name] = (_round(scale[j] * single[j], up=False),
-                     _round((kv + float(m.dof_damping[dof[j]])) / kp, up=True))
+        out[name] = (float(decel[j]), _round(float(c[j] / kp[j]), up=True),
+                     _round(float(deflection[j]), up=True) if deflection[j] > 0 else 0.0)
     return out
 
 
@@ -730,10 +756,12 @@ def write_qp_gaze(robot: Robot, mjcf: str) -> str:
     out += [
         "# the servos (robots/generate.py, from head.xml): the deceleration their effort limits",
         "# give all at once in any configuration, and their lag (kv + damping)/kp: they bound",
-        "# the approach to a limit by the braking distance, and the command's change a tick",
-        "# (README: Safety)",
+        "# the approach to a limit by the braking distance, and the command's change a tick;",
+        "# the deflection the others' accelerations can push a servo holding still: each joint",
+        "# stops at least that far inside its limits (README: Safety)",
         f"deceleration_rad_s2: {_yaml_map({k: v[0] for k, v in servo.items()})}",
         f"servo_lag_s: {_yaml_map({k: v[1] for k, v in servo.items()})}",
+        f"servo_deflection_rad: {_yaml_map({k: v[2] for k, v in servo.items()})}",
     ]
     out += list(robot.qp_gaze_tail)
     return "\n".join(out) + "\n"

@@ -205,14 +205,16 @@ def test_the_log_holds_what_was_sent_under_a_nodding_disturbance():
 
 @pytest.mark.parametrize("mode", ["qp", "pinv", "placo"])
 def test_a_joint_driven_into_its_limit_stops_its_stop_margin_inside(mode):
-    """limits.stop_margin_rad (2 mrad by default): the kinematic head pitch, driven at a
-    target below its tight limit, comes to rest that far inside it, not on it — whatever the
-    controller (qp and placo by their own bounds, pinv by the safety layer)."""
+    """limits.stop_margin_rad (2 mrad by default), or the robot file's servo deflection where
+    larger (head pitch: 2.26 mrad): the kinematic head pitch, driven at a target below its
+    tight limit, comes to rest that far inside it, not on it — whatever the controller (qp
+    and placo by their own bounds, pinv by the safety layer)."""
     s = make_system(overrides=[*KINEMATIC, "limits.position_rad.head_pitch=[-0.05,0.05]",
                                "scenario.position_m=[1.0,0.0,0.9]"], mode=mode)
     i = s.model.index("head_pitch")
     margin = s.model.stop_margin[i]
-    assert margin == pytest.approx(0.002)
+    deflection = s.cfg.robot.servo_deflection_rad["head_pitch"]
+    assert deflection > 0.002 and margin == deflection
     loop = Loop(s)
     qs = []
     for _ in range(300):

@@ -361,3 +361,39 @@ def test_qp_gaze_yaml_servo_figures_are_the_mjcf_servos(models):
         kv = float(m.actuator(f"{n}_vel").gainprm[0])
         lag = (kv + float(m.dof_damping[j])) / kp
         assert lag * (1 - 1e-12) <= robot["servo_lag_s"][n] <= lag * 1.01, n
+
+
+def test_qp_gaze_yaml_servo_deflections_cover_the_coupling_torques(models):
+    """servo_deflection_rad is how far the others' accelerations at their deceleration figures
+    (Σ_{j≠i} |M_ij|·a_j, worst signs) can push a joint's servo holding still: that torque over
+    kp, times the total variation of the servo's step response (1 when overdamped) — in every
+    configuration (sampled here apart from the generator's samples), and not far above the
+    largest (the figure is the bound, not a guess)."""
+    robot = _robot_yaml(models.name)
+    m, d = models.mj, models.mdata
+    names = JOINTS[models.name]
+    assert sorted(robot["servo_deflection_rad"]) == sorted(names)
+    dof = np.array([m.joint(n).dofadr[0] for n in names])
+    a = np.array([robot["deceleration_rad_s2"][n] for n in names])
+    kp = np.array([float(m.actuator(f"{n}_pos").gainprm[0]) for n in names])
+    c = np.array([float(m.actuator(f"{n}_vel").gainprm[0]) for n in names]) + m.dof_damping[dof]
+    figure = np.array([robot["servo_deflection_rad"][n] for n in names])
+    rng = np.random.default_rng(12)
+    M = np.zeros((m.nv, m.nv))
+    worst = np.zeros(len(names))
+    for _ in range(N_SAMPLES):
+        d.qpos[:] = m.qpos0
+        for n in names:
+            j = m.joint(n).id
+            d.qpos[m.jnt_qposadr[j]] = rng.uniform(*m.jnt_range[j])
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, M)
+        A = np.abs(M[np.ix_(dof, dof)])
+        torque = A @ a - np.diag(A) * a
+        zeta = c / (2.0 * np.sqrt(kp * np.diag(A)))
+        r = np.array([math.exp(-math.pi * z / math.sqrt(1.0 - z * z)) if z < 1.0 else 0.0
+                      for z in zeta])
+        worst = np.maximum(worst, torque / kp * (1.0 + r) / (1.0 - r))
+    assert np.all(worst <= figure * 1.001), (worst, figure)
+    big = worst > 1e-4  # (the figures of joints nothing pushes are round-off)
+    assert np.all(worst[big] >= 0.9 * figure[big]), (worst, figure)
