@@ -87,6 +87,43 @@ SWEEP_PROJECTED = ["perception.mode=projected", "perception.pixel_noise_px=0.0",
 SWEEP_QUICK = ["scenario.dwell_s=1.2", "run.duration_s=6.0"]
 
 
+def disparity_floor_px(cfg: Config, truth: Any, points_w: np.ndarray) -> float:
+    """The least worst narrow-image error [px] the true head can have on ``points_w``: half
+    its eyes' vertical disparity there, ``f_y·tan(|Δ|/2)``, the worst point's.
+
+    Δ = (e_R − e_L) − (ê_R − ê_L): e_i the angle of eye i's narrow centre ray to the plane
+    normal to its pan axis (no pan changes it, and both eyes tilt together), ê_i the angle
+    the point needs from that camera — ê_R − ê_L ≈ −h/d for camera centres h apart along the
+    pan axes, which no joint changes either (the neck moves the point, to first order, alike
+    for both eyes). Evaluated at rest (the sweep's points are straight ahead). NaN for a head
+    without two parallel-pan eyes. ``truth``: the head's perfect calibration.
+    """
+    from qp_gaze.calibration.apply import centre_ray, pan_axes
+
+    m = HeadModel.from_config(cfg.robot, cfg.limits, calibration=truth)
+    text = truth.apply_to_urdf(Path(cfg.robot.urdf).read_text(encoding="utf-8"),
+                               list(m.joint_names))
+    axes = pan_axes(text, [(e.name, e.narrow) for e in m.eyes])
+    if axes is None:
+        return float("nan")
+    m.update(m.rest)
+    poses = [m.camera_pose(e.narrow) for e in m.eyes]
+    a = [R @ ax for (R, _), ax in zip(poses, axes, strict=True)]
+    rays = [R @ np.array(centre_ray(m.cameras[e.narrow]))
+            for (R, _), e in zip(poses, m.eyes, strict=True)]
+    have = [float(np.arcsin(np.clip(r @ ax, -1.0, 1.0))) for r, ax in zip(rays, a, strict=True)]
+    fy = float(np.mean([m.cameras[e.narrow].fy for e in m.eyes]))
+    worst = 0.0
+    for P in np.atleast_2d(points_w):
+        need = []
+        for (_, c), ax in zip(poses, a, strict=True):
+            v = P - c
+            need.append(float(np.arcsin(np.clip(ax @ v / np.linalg.norm(v), -1.0, 1.0))))
+        delta = (have[1] - have[0]) - (need[1] - need[0])
+        worst = max(worst, fy * float(np.tan(abs(delta) / 2.0)))
+    return worst
+
+
 def calibrated_head(seed: int, out: Path, poses: int = 20, quick: bool = False,
                     rendered: bool = False, workers: int | None = 0) -> dict[str, Any]:
     """Head ``seed`` of the calibration study (:data:`~qp_gaze.sim.model_errors.STUDY_ERRORS`):
@@ -121,6 +158,8 @@ def calibrated_head(seed: int, out: Path, poses: int = 20, quick: bool = False,
         system.sim.close()
     perfect.write(d / "perfect_calibration.yaml", "# the simulated head's true errors "
                   "(qp-gaze compare's reference; no calibration gets these)\n")
+    floor_px = disparity_floor_px(cfg, perfect, np.asarray(
+        load_config(TASKS / "distance_sweep.yaml").scenario.points_m, float))
     base = [*CLOSED_LOOP, *SWEEP_PROJECTED, *(SWEEP_QUICK if quick else []), *errs]
     out_px: dict[str, float] = {}
     for label, extra in (("uncalibrated", []),
@@ -163,7 +202,8 @@ def calibrated_head(seed: int, out: Path, poses: int = 20, quick: bool = False,
                                      for v in t["relative_poses"].values()),
         "identified_zero_error_deg": max(zeros) if zeros else float("nan"),
     }
-    result = {"seed": seed, "narrow_max_px": out_px, "calibration": calib}
+    result = {"seed": seed, "narrow_max_px": out_px, "floor_px": floor_px,
+              "calibration": calib}
     write_atomic(d / "result.json", json.dumps(result, indent=1, default=float) + "\n")
     return result
 
@@ -525,6 +565,10 @@ class Compare:
         # what the calibration leaves beyond the head's own floor (its vertical disparity)
         out["calibrated_minus_perfect_px"] = stats(
             [h["narrow_max_px"]["calibrated"] - h["narrow_max_px"]["perfect"] for h in heads])
+        floor = [h.get("floor_px", np.nan) for h in heads]
+        out["floor_px"] = stats(floor)
+        out["calibrated_minus_floor_px"] = stats(
+            [h["narrow_max_px"]["calibrated"] - f for h, f in zip(heads, floor, strict=True)])
         out["calibration"] = {k: stats([h["calibration"][k] for h in heads])
                               for k in heads[0]["calibration"]}
         return out
@@ -540,7 +584,10 @@ class Compare:
                          "max narrow-image error over the distance sweep [px]")
         rows = [[k, v["n"], f"{v['median']:.2f}", f"{v['p95']:.2f}", f"{v['max']:.2f}"]
                 for k, v in [*st["narrow_max_px"].items(),
-                             ("calibrated − perfect", st["calibrated_minus_perfect_px"])]]
+                             ("floor: half the vertical disparity, f_y·tan(|Δ|/2)",
+                              st["floor_px"]),
+                             ("calibrated − perfect", st["calibrated_minus_perfect_px"]),
+                             ("calibrated − floor", st["calibrated_minus_floor_px"])]]
         names = {"seconds": "time per head [s]", "rms_px": "reprojection RMS, worst camera [px]",
                  "focal_pct": "focal length error [%]",
                  "principal_narrow_px": "principal point error, narrow [px]",
@@ -560,7 +607,11 @@ class Compare:
             "views per stage and eye), then run through the distance sweep without its "
             "calibration, with it, and with a *perfect* one (its true errors — the best any "
             "calibration can do; what remains is the head's vertical disparity, which no "
-            "joint of a common-tilt head can remove: the eyes share it). Projected "
+            "joint of a common-tilt head can remove: the eyes share it). The *floor* row is "
+            "that disparity computed from each true head, no simulation: half the "
+            "difference between the angles the two narrow centre rays make with the pan "
+            "axes and the angles the sweep's points need from the two cameras, f_y·tan(|Δ|/2) "
+            "at the worst point (`disparity_floor_px`). Projected "
             "perception, no pixel noise, unless marked rendered (the paper's set-up end to "
             "end).\n\n"
             + md_table(["worst narrow error over the sweep", "heads", "median [px]",

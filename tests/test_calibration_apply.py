@@ -11,7 +11,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 import pytest
 
-from qp_gaze.calibration.apply import Calibration, centre_ray
+from qp_gaze.calibration.apply import Calibration, centre_ray, vertical_disparity_rad
 from qp_gaze.calibration.geometry import angle_between, exp_so3
 from qp_gaze.camera import PinholeCamera, project
 from qp_gaze.config import load_config
@@ -136,6 +136,50 @@ def test_a_vertical_disparity_is_shared_by_the_eyes():
     half = cal.cameras["right_narrow"].fy * np.tan(np.deg2rad(0.5))
     assert v[0] == pytest.approx(-v[1], abs=0.05)
     assert abs(v[0]) == pytest.approx(half, rel=0.01)
+
+
+@pytest.mark.parametrize("deg", [0.3, 1.0, -0.4])
+def test_the_vertical_disparity_is_measured_on_the_calibrated_urdf(deg):
+    """compare's floor (f_y·tan(|Δ|/2)): Δ is the difference of the narrow cameras' turns
+    about their x axes, whatever the rest of the head."""
+    from pathlib import Path
+
+    cfg = load_config(HEADS["foveated_head"])
+    m = _model("foveated_head", None)
+    cal = _cal("foveated_head", zero={"neck_pitch": 0.01, "left_eye_pan": -0.02},
+               origin={"right_narrow_joint": (np.array([0.002, 0, 0]),
+                                              np.array([np.deg2rad(deg), 0.0, 0.0])),
+                       "left_narrow_joint": (np.zeros(3),
+                                             np.array([np.deg2rad(0.3), 0.0, 0.0]))})
+    text = cal.apply_to_urdf(Path(cfg.robot.urdf).read_text(encoding="utf-8"),
+                             list(m.joint_names))
+    delta = vertical_disparity_rad(text, [(e.name, e.narrow) for e in m.eyes], m.cameras)
+    assert abs(delta) == pytest.approx(np.deg2rad(abs(deg - 0.3)), abs=1e-9)
+
+
+def test_the_disparity_floor_is_half_the_disparity_a_point_needs():
+    """compare's per-head floor: a narrow camera turned δ about its x axis leaves each eye
+    f·tan(δ/2) off at every distance; one 3 mm higher along the pan axes, f·tan(h/(2d)) at
+    d from the eyes — which no joint can remove (the points: straight ahead at the eyes'
+    height, 0.3 and 4 m away)."""
+    from qp_gaze.compare import disparity_floor_px
+
+    cfg = load_config(HEADS["foveated_head"])
+    pts = np.array([[0.395, 0.0, 1.62], [4.095, 0.0, 1.62]])
+    d = pts[:, 0] - 0.095
+    f = cfg.robot.cameras["right_narrow"].fy
+    turned = _cal("foveated_head", origin={"right_narrow_joint": (
+        np.zeros(3), np.array([np.deg2rad(1.0), 0.0, 0.0]))})
+    raised = _cal("foveated_head", origin={"right_narrow_joint": (
+        np.array([0.0, 0.0, 0.003]), np.zeros(3))})
+    for p in pts:
+        assert disparity_floor_px(cfg, turned, p) == pytest.approx(
+            f * np.tan(np.deg2rad(0.5)), rel=0.01)
+    for p, dist in zip(pts, d, strict=True):
+        assert disparity_floor_px(cfg, raised, p) == pytest.approx(
+            f * np.tan(0.003 / (2.0 * dist)), rel=0.02)
+    assert disparity_floor_px(cfg, raised, pts) == pytest.approx(
+        disparity_floor_px(cfg, raised, pts[0]))  # the worst point's
 
 
 def test_calibration_file_round_trip(tmp_path):

@@ -261,25 +261,13 @@ def _axis(j: ET.Element) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def virtual_axes(urdf_text: str, eyes: list[tuple[str, str]],
-                 cameras: dict[str, PinholeCamera], tolerance_rad: float = 0.01
-                 ) -> dict[str, tuple[float, float, float]]:
-    """Each eye's virtual-link direction (its narrow camera's optical frame) for a calibrated
-    head: the ray through the image centre — and, for two eyes that aim with parallel joints
-    (independent pans under a common tilt), those rays turned towards each other until they
-    make the same angle with the pan axes.
-
-    Why: two eyes whose centre rays make different angles with the pan axes (a vertical
-    disparity, e.g. 1° from the camera mounts) can never both pass through one point: only
-    the pans change the eyes' relative pose, and the pans cannot change the angle of a ray to
-    their axis. The virtual mechanism would then ask for the impossible, and the QP's
-    least-squares compromise drifts along the joints (measured: neck pitch and eye tilt into
-    their limits, 200 px off at 1 m). Sharing the disparity between the eyes instead keeps the
-    task feasible and puts each eye off by half of it — the least worst error there is.
-    """
-    rays = {eye: np.array(centre_ray(cameras[cam])) for eye, cam in eyes}
+def pan_axes(urdf_text: str, eyes: list[tuple[str, str]], tolerance_rad: float = 0.01
+              ) -> list[np.ndarray] | None:
+    """Each eye's pan axis in its narrow camera's optical frame (at zero), for two eyes that
+    aim with parallel joints (independent pans under a common tilt, axes within
+    ``tolerance_rad``); None for any other head."""
     if len(eyes) != 2:
-        return {k: tuple(float(x) for x in v) for k, v in rays.items()}  # type: ignore
+        return None
     root = ET.fromstring(urdf_text)
     chains = [_chain(root, cam) for _, cam in eyes]
     names = [[j.get("name") for j in c] for c in chains]
@@ -288,7 +276,7 @@ def virtual_axes(urdf_text: str, eyes: list[tuple[str, str]],
         own = [j for j in chain if j.get("name") not in names[1 - k]]
         movable = [j for j in own if j.get("type") in ("revolute", "continuous")]
         if not movable:
-            return {k_: tuple(float(x) for x in v) for k_, v in rays.items()}  # type: ignore
+            return None
         pan = movable[-1]
         i = chain.index(pan)
         # pan frame → camera: the origins after the pan joint (at zero)
@@ -302,12 +290,56 @@ def virtual_axes(urdf_text: str, eyes: list[tuple[str, str]],
             Rc = Rc @ _origin(j)[0]
         axes_common.append(Rc @ _axis(pan))
     if np.arccos(np.clip(axes_common[0] @ axes_common[1], -1.0, 1.0)) > tolerance_rad:
+        return None
+    return axes_cam
+
+
+def _elevations(rays: dict[str, np.ndarray], eyes: list[tuple[str, str]],
+                axes: list[np.ndarray]) -> list[float]:
+    """Each eye's centre-ray elevation [rad] over the plane normal to its pan axis."""
+    return [float(np.arcsin(np.clip(rays[e] @ a, -1.0, 1.0)))
+            for (e, _), a in zip(eyes, axes, strict=True)]
+
+
+def vertical_disparity_rad(urdf_text: str, eyes: list[tuple[str, str]],
+                           cameras: dict[str, PinholeCamera]) -> float | None:
+    """The eyes' vertical disparity [rad]: the difference of their narrow centre rays'
+    angles to the pan axes — what no pan can change and a common tilt can only share, so a
+    far target stays ``f_y·tan(|Δ|/2)`` [px] off the centre of each narrow image, however
+    well the head is calibrated. None for heads without two parallel-pan eyes."""
+    axes = pan_axes(urdf_text, eyes)
+    if axes is None:
+        return None
+    rays = {eye: np.array(centre_ray(cameras[cam])) for eye, cam in eyes}
+    elev = _elevations(rays, eyes, axes)
+    return elev[1] - elev[0]
+
+
+def virtual_axes(urdf_text: str, eyes: list[tuple[str, str]],
+                 cameras: dict[str, PinholeCamera], tolerance_rad: float = 0.01
+                 ) -> dict[str, tuple[float, float, float]]:
+    """Each eye's virtual-link direction (its narrow camera's optical frame) for a calibrated
+    head: the ray through the image centre — and, for two eyes that aim with parallel joints
+    (independent pans under a common tilt), those rays turned towards each other until they
+    make the same angle with the pan axes.
+
+    Why: two eyes whose centre rays make different angles with the pan axes (a vertical
+    disparity, e.g. 1° from the camera mounts, :func:`vertical_disparity_rad`) can never both
+    pass through one point: only the pans change the eyes' relative pose, and the pans cannot
+    change the angle of a ray to their axis. The virtual mechanism would then ask for the
+    impossible, and the QP's least-squares compromise drifts along the joints (measured: neck
+    pitch and eye tilt into their limits, 200 px off at 1 m). Sharing the disparity between
+    the eyes instead keeps the task feasible and puts each eye off by half of it — the least
+    worst error there is.
+    """
+    rays = {eye: np.array(centre_ray(cameras[cam])) for eye, cam in eyes}
+    axes = pan_axes(urdf_text, eyes, tolerance_rad)
+    if axes is None:
         return {k: tuple(float(x) for x in v) for k, v in rays.items()}  # type: ignore
-    elev = [float(np.arcsin(np.clip(rays[e] @ a, -1.0, 1.0)))
-            for (e, _), a in zip(eyes, axes_cam, strict=True)]
+    elev = _elevations(rays, eyes, axes)
     target = 0.5 * (elev[0] + elev[1])
     out = {}
-    for (e, _), a in zip(eyes, axes_cam, strict=True):
+    for (e, _), a in zip(eyes, axes, strict=True):
         ray = rays[e]
         horizontal = ray - (ray @ a) * a
         horizontal /= np.linalg.norm(horizontal)
