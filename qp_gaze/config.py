@@ -165,8 +165,8 @@ class LimitsConfig(_Strict):
     velocity_rad_s: dict[str, PosFloat]
     deceleration_rad_s2: dict[str, PosFloat]  # lower than the robot's (braking bound)
     stop_margin_rad: Annotated[float, Field(ge=0, le=0.1, allow_inf_nan=False)]  # every head
-    # joint brakes to stop this far inside its limits (room for what the others' motion
-    # pushes a joint standing at its limit)
+    # joint brakes to stop at least this far inside its limits (room for what the others'
+    # motion pushes a joint standing at its limit; the robot's servo_deflection_rad where larger)
 
 
 # --------------------------------------------------------------------------- controller

@@ -8,7 +8,8 @@ limits:                  # narrower than the URDF's, for experiments
   position_rad: {}       # joint: [lower, upper]
   velocity_rad_s: {}     # joint: max speed
   deceleration_rad_s2: {}  # joint: max braking deceleration (below the robot file's)
-  stop_margin_rad: 0.002   # every head joint brakes to stop this far inside its limits [rad]
+  stop_margin_rad: 0.002   # every head joint brakes to stop at least this far inside its limits [rad]
+                           # (further: its servo_deflection_rad in the robot file, where larger)
 
 controller:
   mode: qp               # qp | pinv | placo

@@ -4,8 +4,10 @@
     ub = min(clip((q_hi − q)/dt, −v, v),  v_brake(q_hi − q − s))
 
 are the bounds on q̇ that keep q + q̇·dt inside the position limits, |q̇| ≤ v, and the joint able
-to stop a stop margin s before each limit (``limits.stop_margin_rad``: room for what the other
-joints' motion pushes a servo standing at its limit; qp's soak overshoot 0.48 → 0.18 mrad).
+to stop a stop margin s before each limit (the model's ``stop_margin``: ``limits.stop_margin_rad``,
+or the robot file's ``servo_deflection_rad`` where larger — room for what the other joints'
+motion pushes a servo standing at its limit, their coupling torque over its stiffness; qp's soak
+overshoot 0.48 → 0.18 mrad with 2 mrad, placo's 1.4 → 0.22 mrad with the deflection).
 The braking bound: a servo that decelerates at most at a [rad/s²] and takes up a velocity
 change τ_s [s] late (its response lag), commanded q̇ for one tick dt, travels v·τ + v²/(2a)
 before it stands still (τ = dt + τ_s); inside a margin m to the limit that is ≤ m for
