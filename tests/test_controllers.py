@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from qp_gaze.controllers.qp import WEAK_SIGMA
 from qp_gaze.loop import Loop
 from qp_gaze.tasks import TickState
 from tests.conftest import KINEMATIC, TASKS, make_system
@@ -18,6 +21,26 @@ def _random_state(model, rng, margin=0.3):
     return q, r
 
 
+def _sigma_min(ctrl, q, r):
+    """σ_min of JW^(-1/2), the gaze rows at (q, r)."""
+    ctrl.model.update(q)
+    gaze = ctrl.tasks.primary_rows(ctrl.model, TickState(q, r, np.zeros(3), 0.0))
+    return float(np.linalg.svd(gaze.A / np.sqrt(ctrl.W), compute_uv=False)[-1])
+
+
+def _strict_closed_form(ctrl, q, r, lam):
+    """Strict priority's q̇ without secondary tasks or active bounds (ṙ = 0): with
+    JW^(-1/2) = Σ σᵢuᵢvᵢᵀ, q̇ = W^(-1/2)·Σ f(σᵢ)·vᵢ·uᵢᵀẋ, f(σ) = 1/σ on the strong directions
+    (σ > WEAK_SIGMA: exact) and w_g·σ/(w_g·σ² + λ) on the weak ones (weighed in stage 2)."""
+    ctrl.model.update(q)
+    gaze = ctrl.tasks.primary_rows(ctrl.model, TickState(q, r, np.zeros(3), 0.0))
+    w_is = 1.0 / np.sqrt(ctrl.W)
+    U, S, Vt = np.linalg.svd(gaze.A * w_is, full_matrices=False)
+    w = gaze.weight
+    f = np.where(S > WEAK_SIGMA, 1.0 / S, w * S / (w * S**2 + lam))
+    return w_is * (Vt.T @ (f * (U.T @ gaze.b)))
+
+
 def _unsaturated(ctrl, q, qdot):
     lb, ub = ctrl.velocity_bounds(q)
     return np.all(qdot > lb + 0.1 * np.abs(lb)) and np.all(qdot < ub - 0.1 * np.abs(ub))
@@ -27,7 +50,9 @@ def _unsaturated(ctrl, q, qdot):
 @pytest.mark.parametrize("priority", ["soft", "strict"])
 def test_qp_equals_pinv_when_unconstrained(solver, priority):
     """Equal weights (W given to both), no secondary tasks, no active bound:
-    strict = J#ẋ exactly; soft = damped least squares with λ_pinv² = λ_qp."""
+    strict = J#ẋ exactly, but along the weak directions of JW^(-1/2) (σ ≤ WEAK_SIGMA), which it
+    weighs as the gaze task: there it is damped least squares with λ/w_g (_strict_closed_form);
+    soft = damped least squares with λ_pinv² = λ_qp."""
     lam = 1e-4 if priority == "strict" else 1e-3
     common = ["tasks.posture.weight=0", "tasks.gaze.kp=1", f"controller.qp.damping={lam}",
               "controller.qp.eps_abs=1e-9", f"controller.qp.priority={priority}",
@@ -38,17 +63,21 @@ def test_qp_equals_pinv_when_unconstrained(solver, priority):
     qp = make_system(overrides=common, mode="qp").controller
     pv = make_system(overrides=common + pinv, mode="pinv").controller
     rng = np.random.default_rng(3)
-    compared = 0
+    compared = weak = 0
     for _ in range(60):
         q, r = _random_state(qp.model, rng)
         a = qp.step(q, r, np.zeros(3), 0.0)
-        b = pv.step(q, r, np.zeros(3), 0.0)
-        if not _unsaturated(qp, q, b.qdot):
+        expected = pv.step(q, r, np.zeros(3), 0.0).qdot
+        is_weak = priority == "strict" and _sigma_min(qp, q, r) <= WEAK_SIGMA
+        if is_weak:
+            expected = _strict_closed_form(qp, q, r, lam)
+        if not _unsaturated(qp, q, expected):
             continue
         compared += 1
+        weak += is_weak
         assert a.ok
-        assert np.max(np.abs(a.qdot - b.qdot)) < 1e-6
-    assert compared >= 40
+        assert np.max(np.abs(a.qdot - expected)) < 1e-6
+    assert compared >= 40 and (priority == "soft" or weak >= 3), (compared, weak)
 
 
 @pytest.mark.parametrize("solver,priority,ticks", [
@@ -114,6 +143,37 @@ def test_strict_priority_leaves_the_gaze_untouched_while_nodding():
             amp = np.ptp(np.asarray(loop.log.q)[200:, 0]) / 2
             assert amp == pytest.approx(s.tasks.nodding.amplitude_rad, rel=0.1)
     assert residual["soft"] > 100 * residual["strict"]
+
+
+RENDERED_NODDING = Path(__file__).resolve().parent / "data" / "strict_nodding_rendered_ticks.npz"
+
+
+def test_strict_priority_keeps_its_command_continuous_on_rendered_nodding_ticks():
+    """Ticks 690–714 of the rendered nodding run under strict priority (the states the controller
+    saw, recorded by the code named in the file): there, imposing the near-null direction of the
+    converged gaze rows (σ ≈ 1e-8) swung the neck roll by 0.16 rad/s and swapped eye tilt and head
+    pitch for a tick (max narrow error 1.5 → 4.4 px). Replayed (each tick's rate window around the
+    command the controller itself gave), no joint's command moves more than 0.05 rad/s a tick and
+    the gaze rows still get ẋ."""
+    with np.load(RENDERED_NODDING) as f:
+        st = {k: f[k] for k in f.files}
+    assert np.max(np.abs(np.diff(st["qdot"], axis=0))) > 0.4  # the recorded run's jump
+    s = make_system(TASKS / "nodding.yaml", [*KINEMATIC, "controller.qp.priority=strict",
+                                             "tasks.nodding.mode=secondary"], "qp")
+    c = s.controller
+    c.set_last_command(st["last"][0])
+    sent, worst = [], 0.0
+    for k in range(len(st["t"])):
+        q, r, rdot, t = st["q"][k], st["r"][k], st["rdot"][k], float(st["t"][k])
+        c.set_base_twist(st["twist"][k])
+        res = c.step(q, r, rdot, t)
+        assert res.ok, (k, res.status)
+        c.set_last_command(res.qdot)
+        sent.append(res.qdot)
+        gaze = s.tasks.gaze.rows(c.model, TickState(q, r, rdot, t, c.base_twist))
+        worst = max(worst, float(np.max(np.abs(gaze.A @ res.qdot - gaze.b))))
+    assert np.max(np.abs(np.diff(sent, axis=0))) < 0.05
+    assert worst < 1e-6
 
 
 def _objective(ctrl, q, r, t, qdot):

@@ -6,7 +6,9 @@ of the fast-path fixture's ``all_tasks`` run (tests/test_fast_paths.py). Replaye
 strict-priority proxsuite controller with proxsuite's caps as they were (4 000 outer × 1 500
 inner iterations), the stage-2 solves of ticks ``blocking`` (151, 152, 153, 159, 163, 167) ran
 6·10⁶ inner iterations each: 10–30 s per tick. The solver carries state from tick to tick
-(replaying from tick 100 on does not show it), so the whole sequence is replayed.
+(replaying from tick 100 on does not show it), so the whole sequence is replayed. Since stage 2
+weighs the gaze rows' near-null direction instead of imposing it (qp_gaze.controllers.qp,
+WEAK_SIGMA) those ticks take ≤ 15 inner iterations, with the old caps too.
 
 The tests assert iteration counts and statuses, never wall time; the times are a benchmark:
 ``python -m tests.test_solver_caps --bench`` prints the worst solve of each backend on these
@@ -45,31 +47,24 @@ def _states():
         return {k: f[k] for k in f.files}
 
 
-def test_strict_proxsuite_on_the_blocking_states_stops_at_its_caps():
+def test_strict_proxsuite_solves_the_blocking_states_within_its_caps():
+    """The blocking came from stage 2 imposing the converged gaze rows' near-null direction
+    (σ ≈ 1e-8: qp_gaze.controllers.qp.WEAK_SIGMA); weighed instead, proxsuite solves every
+    tick of the sequence in a few iterations (≤ 15 inner a solve, also with its old caps),
+    far inside today's. A capped solve would be a counted fallback
+    (test_every_backend_caps_its_iterations_and_the_loop_counts_it)."""
     st = _states()
     ctrl = _controller("proxsuite", "strict")
-    s = ctrl.settings
-    outer, inner = s.proxsuite_max_iter, s.proxsuite_max_iter_in
-    capped = []
+    outer = ctrl.settings.proxsuite_max_iter
     for k in range(len(st["t"])):
         q = st["q"][k].copy()
         res = ctrl.step(q, st["r"][k], st["rdot"][k], float(st["t"][k]))
+        assert res.status == "solved", (k, res.status)
         info = ctrl._stage2._qp.results.info
-        # every solve of every tick within proxsuite's caps: outer, and inner ≤ outer·(inner+1)
-        assert info.iter_ext <= outer and info.iter <= outer * (inner + 1), (k, info.iter)
-        assert res.iterations <= 2 * outer * (inner + 1)
+        assert info.iter_ext < outer and info.iter <= 30, (k, info.iter)  # 6·10⁶ before
         # the command the loop gets: finite, inside the bounds its safety layer enforces
         lb, ub = ctrl.velocity_bounds(q)
         assert np.all(np.isfinite(res.qdot)) and np.all(res.qdot >= lb) and np.all(res.qdot <= ub)
-        if CAPPED in res.status:
-            capped.append(k)
-            assert res.status.startswith("fallback: stage 2: proxsuite found no solution: "
-                                         f"{CAPPED}"), res.status  # counted by the loop
-        else:
-            assert res.status == "solved", (k, res.status)
-    # the ticks that blocked are where it stops at its cap now (and only there, or nearby)
-    assert set(st["blocking"].tolist()) <= set(capped), capped
-    assert len(capped) <= len(st["blocking"]) + 2, capped
 
 
 VARIANTS = [("osqp", "soft"), ("daqp", "soft"), ("proxsuite", "soft"), ("boxqp", "soft"),
@@ -131,9 +126,8 @@ def _bench(before: bool) -> None:
             extra = ("controller.qp.max_iter=4000",) if before else ()
             ctrl = _controller(solver, priority, extra, case)
             if before and solver == "proxsuite":  # its caps before: max_iter outer, 1500 inner
-                for b in (ctrl._stage1, ctrl._stage2):
-                    if b is not None:
-                        b._qp.settings.max_iter, b._qp.settings.max_iter_in = 4000, 1500
+                for b in (ctrl._stage1, *ctrl._stage2s.values()):
+                    b._qp.settings.max_iter, b._qp.settings.max_iter_in = 4000, 1500
             for k in range(len(st["t"])):
                 w, c = time.perf_counter(), time.thread_time()
                 res = ctrl.step(st["q"][k].copy(), st["r"][k], st["rdot"][k], float(st["t"][k]))

@@ -43,6 +43,7 @@ import numpy as np
 from qp_gaze.controllers.backends import (
     BACKENDS,
     CAPPED,
+    QpBackend,
     SolverSettings,
     capped,
     osqp_settings,
@@ -65,6 +66,14 @@ STAGE2_SCALING = 10  # OSQP's Ruiz passes in strict priority's stage 2 (its defa
 # [rad/s or m/s] a stage-2 answer this far outside the bounds still shows ẋ achievable (the
 # solvers' tolerance; the answer is clipped into the bounds like every other)
 EXACT_TOL = 1e-6
+# [m/s per rad/s, of JW^(-1/2)] directions of the gaze rows with a singular value below this are
+# weak: strict priority does not impose them, it weighs them in stage 2 (as soft priority does).
+# Two virtual tips converged on one target cannot be moved apart vertically (σ → 0, 1e-8–1e-5 in
+# the nodding run); imposed, that direction's q̇ = (uᵀẋ)/σ and the null space left to stage 2
+# turn from tick to tick with the rounding of J (rendered nodding: neck roll ±0.17 rad/s, then eye
+# tilt and head pitch swapped for a tick). Above ~0.1 the directions move by less than a tenth
+# per tick (J changes by ~0.01 a tick) and the weighed answer is within 1 % of the imposed one.
+WEAK_SIGMA = 0.1
 
 
 _BOXQP_FAILURES = {box_qp.MAX_ITER_FAILED: CAPPED, box_qp.NOT_CONVEX:
@@ -78,6 +87,29 @@ def _normal_equations(rows: list[TaskRows], nq: int) -> tuple[np.ndarray, np.nda
         H += r.weight * (r.A.T @ r.A)
         g -= r.weight * (r.A.T @ r.b)
     return H, g
+
+
+@dataclasses.dataclass(slots=True)
+class GazeSplit:
+    """The gaze rows J (m × n) split by the SVD JW^(-1/2) = U·S·Vᵀ at :data:`WEAK_SIGMA`:
+    r strong directions (σ > WEAK_SIGMA, imposed exactly by strict priority), the others weak.
+
+    pinv = W^(-1/2)·V_r·S_r⁻¹·U_rᵀ (n × m): J·pinv·d = d on the strong directions, and pinv·d is
+    the W-least-norm such q̇; Z = W^(-1/2)·V[r:]ᵀ (n × (n − r)): the null space of the strong
+    directions (J's own null space and its weak directions); weak = U[:, r:]ᵀ ((m − r) × m).
+    """
+
+    pinv: np.ndarray
+    Z: np.ndarray
+    weak: np.ndarray
+
+    @classmethod
+    def of(cls, J: np.ndarray, W: np.ndarray) -> GazeSplit:
+        w_is = 1.0 / np.sqrt(W)
+        U, S, Vt = np.linalg.svd(J * w_is, full_matrices=True)
+        r = int(np.count_nonzero(S > WEAK_SIGMA))
+        pinv = (w_is[:, None] * (Vt[:r].T / S[:r])) @ U[:, :r].T
+        return cls(pinv, w_is[:, None] * Vt[r:].T, U[:, r:].T)
 
 
 class QpController(Controller):
@@ -146,16 +178,19 @@ class QpController(Controller):
             self._osqp_c = osqp_c.OsqpC(n, **osqp_settings(self.settings))
             self._stage1 = self._stage2 = None
             return
-        backend = BACKENDS[self.solver]
-        self._stage1 = backend(n, 0, self.settings)
-        k = n - m  # dimension of the gaze task's null space
-        # stage 2's constraints Z·z are dense and unevenly scaled: OSQP needs its equilibration
-        # there (nodding, strict: 3.2 px max error without it, 1.5 px with it)
+        self._stage1 = BACKENDS[self.solver](n, 0, self.settings)
+        # strict priority's stage 2: one workspace per null-space dimension k — n − m, plus one
+        # per weak gaze direction (GazeSplit; the converged tips' vertical disparity almost
+        # always) —, each set up here and warm-started from its own last solve. Its constraints
+        # Z·z are dense and unevenly scaled: OSQP needs its equilibration there (nodding,
+        # strict: 3.2 px max error without it, 1.5 px with it).
         stage2 = dataclasses.replace(self.settings, scaling=STAGE2_SCALING)
-        self._stage2 = (backend(k, n, stage2, box=False)
-                        if self.priority == "strict" and k > 0 else None)
+        self._stage2s: dict[int, QpBackend] = (
+            {k: BACKENDS[self.solver](k, n, stage2, box=False)
+             for k in range(max(n - m, 1), n + 1)} if self.priority == "strict" else {})
+        self._stage2 = self._stage2s.get(n - m)  # this tick's (None: no null space)
 
-    def _gaze_optimum(self, gaze: TaskRows, lb: np.ndarray, ub: np.ndarray,
+    def _gaze_optimum(self, gaze: TaskRows, split: GazeSplit, lb: np.ndarray, ub: np.ndarray,
                       secondary: list[TaskRows] | None = None
                       ) -> tuple[np.ndarray, np.ndarray, int]:
         """Stage 1: the best achievable gaze velocity J·q̇₁ under the bounds.
@@ -164,19 +199,14 @@ class QpController(Controller):
         sent, q̇_c + J#(ẋ − J·q̇_c), when the bounds hold a rate window around q̇_c — lies inside
         the bounds, ẋ itself is achievable and no QP is needed (this also avoids the
         ill-conditioned stage-1 QP, whose regularisation biases the gaze rows, in the common
-        case).
+        case). J# = ``split.pinv``: exact on the strong directions (both are points of stage 2
+        with d = ẋ).
         """
-        Winv = 1.0 / self.W
-        JWi = gaze.A * Winv
-        try:
-            M = JWi @ gaze.A.T
-            exact = JWi.T @ np.linalg.solve(M, gaze.b)
-            # in the rate window, the exact solution nearest the last command sent (the
-            # least-norm one may lie outside the window while ẋ is still achievable)
-            c = None if self.last_command is None else np.nan_to_num(self.last_command)
-            near = None if c is None else c + JWi.T @ np.linalg.solve(M, gaze.b - gaze.A @ c)
-        except np.linalg.LinAlgError:
-            exact = near = None
+        exact = split.pinv @ gaze.b
+        # in the rate window, the exact solution nearest the last command sent (the least-norm
+        # one may lie outside the window while ẋ is still achievable)
+        c = None if self.last_command is None else np.nan_to_num(self.last_command)
+        near = None if c is None else c + split.pinv @ (gaze.b - gaze.A @ c)
         for cand in (exact, near):
             if cand is not None and np.all(cand >= lb) and np.all(cand <= ub):
                 self._stage1_raw = cand
@@ -186,7 +216,7 @@ class QpController(Controller):
             # neither fits the rate window: ẋ may still be achievable — stage 2 with d = ẋ
             # finds out (exactly on the gaze rows by construction), else the stage-1 QP
             try:
-                cand = self._secondary_in_nullspace(gaze.A, gaze.b, secondary, lb, ub,
+                cand = self._secondary_in_nullspace(gaze, split, gaze.b, secondary, lb, ub,
                                                     self.settings.max_iter)
             except Exception:
                 cand = None
@@ -202,22 +232,24 @@ class QpController(Controller):
         qdot1 = np.clip(qdot1, lb, ub)
         return gaze.A @ qdot1, qdot1, self._stage1.iterations + spent
 
-    def _secondary_in_nullspace(self, J: np.ndarray, d: np.ndarray, secondary: list[TaskRows],
-                                lb: np.ndarray, ub: np.ndarray, max_iter: int) -> np.ndarray:
-        """Stage 2: q̇ = q̇_p + Z·z with J·q̇_p = d (W-least-norm) and J·Z = 0, so the gaze rows
-        get exactly d whatever z is; z minimises the secondary terms + λ‖q̇‖²_W in the bounds.
+    def _secondary_in_nullspace(self, gaze: TaskRows, split: GazeSplit, d: np.ndarray,
+                                secondary: list[TaskRows], lb: np.ndarray, ub: np.ndarray,
+                                max_iter: int) -> np.ndarray:
+        """Stage 2: q̇ = q̇_p + Z·z with q̇_p = ``split.pinv``·d (W-least-norm) and Z the null
+        space of the strong gaze directions, so those get exactly d whatever z is; z minimises
+        the secondary terms + λ‖q̇‖²_W + w_g‖U_wᵀ(J·q̇ − d)‖² (the weak directions, weighted as
+        the gaze task is) in the bounds.
 
         Runs even without secondary rows: λ‖q̇‖²_W then picks the W-least-norm q̇ among the
         gaze optima, as the pseudoinverse does.
         """
-        n, m = self.model.nq, J.shape[0]
-        w_is = 1.0 / np.sqrt(self.W)
-        U, S, Vt = np.linalg.svd(J * w_is, full_matrices=True)
-        keep = 1e-12 * S[0] < S
-        qdot_p = w_is * (Vt[:m][keep].T @ ((U[:, keep].T @ d) / S[keep]))
+        n = self.model.nq
+        qdot_p = split.pinv @ d
         if self._stage2 is None:
             return qdot_p
-        Z = w_is[:, None] * Vt[m:].T
+        Z = split.Z
+        if split.weak.shape[0]:
+            secondary = [*secondary, TaskRows(split.weak @ gaze.A, split.weak @ d, gaze.weight)]
         H2, g2 = _normal_equations(secondary, n)
         H2 += self.damping * self._reg
         Hz = Z.T @ H2 @ Z
@@ -360,7 +392,9 @@ class QpController(Controller):
         status = "solved"
         try:
             self._stage2_answer = None
-            d, _, iters = self._gaze_optimum(gaze, lb, ub, secondary)
+            split = GazeSplit.of(gaze.A, self.W)
+            self._stage2 = self._stage2s.get(split.Z.shape[1])
+            d, _, iters = self._gaze_optimum(gaze, split, lb, ub, secondary)
             left = self.settings.max_iter - iters  # of the tick's budget (not proxsuite's)
             try:
                 if self._stage2_answer is not None:  # stage 2 already ran with d = ẋ
@@ -368,7 +402,8 @@ class QpController(Controller):
                 else:
                     if left < 1 and self._stage2 is not None and self.solver != "proxsuite":
                         raise capped(self.solver, f"stage 1 used the tick's {iters} iterations")
-                    qdot = self._secondary_in_nullspace(gaze.A, d, secondary, lb, ub, left)
+                    qdot = self._secondary_in_nullspace(gaze, split, d, secondary, lb, ub,
+                                                        left)
                     iters += self._stage2.iterations if self._stage2 else 0
             except Exception as exc:
                 # When bounds pin the gaze optimum, stage 2's feasible set is a thin face that
