@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from qp_gaze.config import load_config
+from qp_gaze.controllers.backends import CAPPED as CAPPED_MARK
 from qp_gaze.errors import ConfigError
 from qp_gaze.resources import TASKS
 from qp_gaze.system import build
@@ -281,6 +282,104 @@ def sections(states: dict[str, np.ndarray], solver: str, warmup: int) -> dict[st
     return res
 
 
+HOSTILE_TASKS = TASKS / "joint_limits.yaml"
+HOSTILE_OVERRIDES = ["sim.kind=kinematic", "perception.mode=truth", "tasks.nodding.mode=secondary",
+                     "controller.qp.priority=strict"]
+STRICT_SOLVERS = ("osqp", "daqp", "proxsuite")
+
+
+def hostile_targets(eye: np.ndarray, ticks: int, seed: int = 4):
+    """The targets (r, ṙ) of tests/test_controllers.py's limit test: a new one every tick, in
+    turn in front, behind the head, inside it and 100 m away."""
+    rng = np.random.default_rng(seed)
+    for k in range(ticks):
+        kind = k % 4
+        if kind == 0:
+            r = eye + rng.uniform([0.3, -1, -1], [4, 1, 1])
+        elif kind == 1:
+            r = eye + rng.uniform([-3, -1, -1], [-0.3, 1, 1])
+        elif kind == 2:
+            r = eye + rng.normal(0, 0.03, 3)
+        else:
+            r = eye + 100.0 * rng.normal(size=3)
+        yield r, rng.normal(0, 0.5, 3)
+
+
+def strict_worst(ticks: int, solver: str, window: bool) -> dict:
+    """The worst strict-priority tick on hostile targets: joint_limits.yaml (its tightened
+    head-pitch limit) with nodding as a secondary task, kinematic, q integrated and clipped as
+    the loop does; ``window``: the command fed back (``set_last_command``) as the loop does, so
+    that the rate window is part of the bounds (else the controller is stepped alone, as the
+    limit test does). One warm-up pass of the same sequence first (numba's first calls), then a
+    fresh controller. CPU time is this thread's (``time.thread_time``: what other processes'
+    load hides least); a tick in which Python's garbage collector ran is reported apart (its
+    pause is the collector's, not the solver's)."""
+    import gc
+
+    cfg = load_config(HOSTILE_TASKS, [*HOSTILE_OVERRIDES, f"controller.qp.solver={solver}",
+                                      *EXTRA])
+    collecting = [0.0, 0.0]  # start, longest pause this tick
+
+    def on_gc(phase, _info):
+        if phase == "start":
+            collecting[0] = time.thread_time()
+        else:
+            collecting[1] = max(collecting[1], time.thread_time() - collecting[0])
+
+    out = {}
+    for timed_pass in (False, True):
+        s = build(cfg, mode="qp", sim="kinematic")
+        c, m, dt = s.controller, s.model, s.controller.dt
+        q = s.q0.copy()
+        m.update(q)
+        eye = m.tips()[:3]
+        cpu, iters, status, paused = [], [], [], []
+        gc.callbacks.append(on_gc)
+        try:
+            for r, rdot in hostile_targets(eye, ticks):
+                collecting[1] = 0.0
+                t0 = time.thread_time()
+                res = c.step(q, r, rdot, 0.0)
+                cpu.append(time.thread_time() - t0)
+                paused.append(collecting[1])
+                iters.append(res.iterations)
+                status.append(res.status)
+                if window:
+                    c.set_last_command(res.qdot)
+                q = np.clip(q + res.qdot * dt, m.lower, m.upper)
+        finally:
+            gc.callbacks.remove(on_gc)
+        if not timed_pass:
+            continue
+        cpu_a, pause_a = np.array(cpu), np.array(paused)
+        clean = np.flatnonzero(pause_a == 0.0)
+        k = int(clean[np.argmax(cpu_a[clean])])
+        out = {"solver": solver, "window": window, "ticks": ticks,
+               "worst_cpu_ms": float(cpu_a[k]) * 1e3, "worst_iterations": iters[k],
+               "worst_status": status[k], "p999_cpu_ms": float(np.quantile(cpu_a, 0.999)) * 1e3,
+               "ticks_at_cap": int(sum(CAPPED_MARK in st for st in status)),
+               "fallbacks": c.fallbacks, "stage2_skipped": c.stage2_skipped,
+               "max_iter": c.settings.max_iter,
+               "gc_ticks": int(np.count_nonzero(pause_a)),
+               "worst_gc_tick_cpu_ms": float(cpu_a[pause_a > 0].max() * 1e3) if
+               np.any(pause_a) else 0.0}
+    return out
+
+
+def strict_table(rows: list[dict]) -> str:
+    lines = ["| strict priority, hostile targets | worst tick CPU [ms] | its iterations | its "
+             "status | p99.9 [ms] | capped ticks | fallbacks | stage 2 skipped | ticks with "
+             "a GC pause (worst) [ms] |", "|---|---:|---:|---|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        how = "loop (rate window)" if r["window"] else "stepped alone"
+        lines.append(f"| qp · {r['solver']}, {how}, {r['ticks']} ticks, cap {r['max_iter']} | "
+                     f"{r['worst_cpu_ms']:.2f} | {r['worst_iterations']} | "
+                     f"{r['worst_status'][:60]} | {r['p999_cpu_ms']:.2f} | {r['ticks_at_cap']} | "
+                     f"{r['fallbacks']} | {r['stage2_skipped']} | {r['gc_ticks']} "
+                     f"({r['worst_gc_tick_cpu_ms']:.1f}) |")
+    return "\n".join(lines)
+
+
 def machine() -> dict[str, str]:
     import osqp
 
@@ -312,6 +411,8 @@ def benchmark(ticks: int = 3000, warmup: int = 300, overrides: list[str] = ()) -
     variants = [_floor_variant(), _chain_variant(), _controller_variant("pinv", "pinv")]
     variants += [_controller_variant(f"qp · {s}", "qp", [f"controller.qp.solver={s}"])
                  for s in QP_SOLVERS]
+    variants += [_controller_variant(f"qp · {s}, strict", "qp", [
+        f"controller.qp.solver={s}", "controller.qp.priority=strict"]) for s in STRICT_SOLVERS]
     variants.append(_controller_variant("placo mode (ours)", "placo"))
     peer = _placo_peer()
     variants.append(peer)
@@ -333,7 +434,9 @@ def benchmark(ticks: int = 3000, warmup: int = 300, overrides: list[str] = ()) -
                                                           "overrides": [*OVERRIDES, *EXTRA]},
             "ticks_with_head_pitch_within_1mrad_of_limit": at_limit,
             "machine": machine(), "results": rows,
-            "sections_us": {f"qp · {sv}": sections(states, sv, warmup) for sv in QP_SOLVERS}}
+            "sections_us": {f"qp · {sv}": sections(states, sv, warmup) for sv in QP_SOLVERS},
+            "strict_worst": [strict_worst(ticks, sv, window) for sv in STRICT_SOLVERS
+                             for window in (True, False)]}
 
 
 def table(report: dict) -> str:
@@ -543,6 +646,8 @@ def main(argv: list[str] | None = None) -> int:
     print(table(report))
     print()
     print(sections_table(report))
+    print()
+    print(strict_table(report["strict_worst"]))
     if not args.no_loop:
         report["loop"] = loop_throughput()
         print()

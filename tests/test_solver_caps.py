@@ -60,8 +60,9 @@ def test_strict_proxsuite_solves_the_blocking_states_within_its_caps():
         q = st["q"][k].copy()
         res = ctrl.step(q, st["r"][k], st["rdot"][k], float(st["t"][k]))
         assert res.status == "solved", (k, res.status)
-        info = ctrl._stage2._qp.results.info
-        assert info.iter_ext < outer and info.iter <= 30, (k, info.iter)  # 6·10⁶ before
+        for stage in (ctrl._stage1, ctrl._stage2):  # this tick's stage 2 (None: all pinned)
+            info = stage._qp.results.info if stage is not None else None
+            assert info is None or (info.iter_ext < outer and info.iter <= 30), (k, info.iter)
         # the command the loop gets: finite, inside the bounds its safety layer enforces
         lb, ub = ctrl.velocity_bounds(q)
         assert np.all(np.isfinite(res.qdot)) and np.all(res.qdot >= lb) and np.all(res.qdot <= ub)

@@ -74,6 +74,8 @@ EXACT_TOL = 1e-6
 # tilt and head pitch swapped for a tick). Above ~0.1 the directions move by less than a tenth
 # per tick (J changes by ~0.01 a tick) and the weighed answer is within 1 % of the imposed one.
 WEAK_SIGMA = 0.1
+# [m/s per rad/s·m/s] |∇f| of the gaze rows above which stage 1's q̇ at a bound is pinned there
+PIN_GRADIENT = 1e-9
 
 
 _BOXQP_FAILURES = {box_qp.MAX_ITER_FAILED: CAPPED, box_qp.NOT_CONVEX:
@@ -91,25 +93,48 @@ def _normal_equations(rows: list[TaskRows], nq: int) -> tuple[np.ndarray, np.nda
 
 @dataclasses.dataclass(slots=True)
 class GazeSplit:
-    """The gaze rows J (m × n) split by the SVD JW^(-1/2) = U·S·Vᵀ at :data:`WEAK_SIGMA`:
-    r strong directions (σ > WEAK_SIGMA, imposed exactly by strict priority), the others weak.
+    """The gaze rows J (m × n) split by the SVD J_F·W_F^(-1/2) = U·S·Vᵀ of their free columns
+    F (every joint, or those stage 1 did not pin) at :data:`WEAK_SIGMA`: r strong directions
+    (σ > WEAK_SIGMA, imposed exactly by strict priority), the others weak.
 
-    pinv = W^(-1/2)·V_r·S_r⁻¹·U_rᵀ (n × m): J·pinv·d = d on the strong directions, and pinv·d is
-    the W-least-norm such q̇; Z = W^(-1/2)·V[r:]ᵀ (n × (n − r)): the null space of the strong
-    directions (J's own null space and its weak directions); weak = U[:, r:]ᵀ ((m − r) × m).
+    fixed: the pinned joints' q̇ (0 elsewhere); pinv = W^(-1/2)·V_r·S_r⁻¹·U_rᵀ on the rows F
+    (n × m, 0 on the pinned rows), so that q̇_p = fixed + pinv·(d − J·fixed) gets J·q̇_p = d on
+    the strong directions, W-least-norm on F; Z = W^(-1/2)·V[r:]ᵀ on the rows F (n × (|F| − r)):
+    the free joints' null space of the strong directions (J's own null space and its weak
+    directions); weak = U[:, r:]ᵀ ((m − r) × m).
     """
 
     pinv: np.ndarray
     Z: np.ndarray
     weak: np.ndarray
+    fixed: np.ndarray
 
     @classmethod
-    def of(cls, J: np.ndarray, W: np.ndarray) -> GazeSplit:
+    def of(cls, J: np.ndarray, W: np.ndarray, pinned: np.ndarray | None = None,
+           at: np.ndarray | None = None) -> GazeSplit:
+        """``pinned``: joints held at ``at`` (their stage-1 q̇), None: none."""
+        m, n = J.shape
         w_is = 1.0 / np.sqrt(W)
-        U, S, Vt = np.linalg.svd(J * w_is, full_matrices=True)
+        fixed = np.zeros(n)
+        if pinned is None or not pinned.any():
+            U, S, Vt = np.linalg.svd(J * w_is, full_matrices=True)
+            r = int(np.count_nonzero(S > WEAK_SIGMA))
+            pinv = (w_is[:, None] * (Vt[:r].T / S[:r])) @ U[:, :r].T
+            return cls(pinv, w_is[:, None] * Vt[r:].T, U[:, r:].T, fixed)
+        free = ~pinned
+        fixed[pinned] = at[pinned]
+        wf = w_is[free]
+        U, S, Vt = np.linalg.svd(J[:, free] * wf, full_matrices=True)
         r = int(np.count_nonzero(S > WEAK_SIGMA))
-        pinv = (w_is[:, None] * (Vt[:r].T / S[:r])) @ U[:, :r].T
-        return cls(pinv, w_is[:, None] * Vt[r:].T, U[:, r:].T)
+        pinv = np.zeros((n, m))
+        pinv[free] = (wf[:, None] * (Vt[:r].T / S[:r])) @ U[:, :r].T
+        Z = np.zeros((n, int(free.sum()) - r))
+        Z[free] = wf[:, None] * Vt[r:].T
+        return cls(pinv, Z, U[:, r:].T, fixed)
+
+    def particular(self, J: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """q̇_p: the pinned joints at their q̇, J·q̇_p = d on the strong directions."""
+        return self.fixed + self.pinv @ (d - J @ self.fixed)
 
 
 class QpController(Controller):
@@ -187,13 +212,14 @@ class QpController(Controller):
         stage2 = dataclasses.replace(self.settings, scaling=STAGE2_SCALING)
         self._stage2s: dict[int, QpBackend] = (
             {k: BACKENDS[self.solver](k, n, stage2, box=False)
-             for k in range(max(n - m, 1), n + 1)} if self.priority == "strict" else {})
+             for k in range(1, n + 1)} if self.priority == "strict" else {})
         self._stage2 = self._stage2s.get(n - m)  # this tick's (None: no null space)
 
     def _gaze_optimum(self, gaze: TaskRows, split: GazeSplit, lb: np.ndarray, ub: np.ndarray,
                       secondary: list[TaskRows] | None = None
-                      ) -> tuple[np.ndarray, np.ndarray, int]:
-        """Stage 1: the best achievable gaze velocity J·q̇₁ under the bounds.
+                      ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray | None]:
+        """Stage 1: the best achievable gaze velocity J·q̇₁ under the bounds, and the joints
+        stage 2 must keep where q̇₁ has them (None: none).
 
         If the W-least-norm exact solution J#ẋ — or the exact solution nearest the last command
         sent, q̇_c + J#(ẋ − J·q̇_c), when the bounds hold a rate window around q̇_c — lies inside
@@ -201,6 +227,13 @@ class QpController(Controller):
         ill-conditioned stage-1 QP, whose regularisation biases the gaze rows, in the common
         case). J# = ``split.pinv``: exact on the strong directions (both are points of stage 2
         with d = ẋ).
+
+        Else q̇₁ from the stage-1 QP, d = J·q̇₁. Every minimiser of f = ½‖J·q̇ − ẋ‖² in the
+        bounds has J·q̇ = d, hence the same gradient ∇f = Jᵀ(d − ẋ), and KKT holds a joint with
+        ∇f ≠ 0 at the bound it pushes against: in every gaze optimum. Those are pinned — stage 2
+        moves only the others (a thin face of the bounds is otherwise where a first-order
+        solver crawls: hostile targets under the rate window ran stage 2 to its cap on 22 % of
+        the ticks).
         """
         exact = split.pinv @ gaze.b
         # in the rate window, the exact solution nearest the last command sent (the least-norm
@@ -210,27 +243,34 @@ class QpController(Controller):
         for cand in (exact, near):
             if cand is not None and np.all(cand >= lb) and np.all(cand <= ub):
                 self._stage1_raw = cand
-                return gaze.b, cand, 0
-        spent = 0  # iterations of a stage-2 attempt, of the tick's budget
-        if secondary is not None and self._stage2 is not None and self.last_command is not None:
+                return gaze.b, cand, 0, None
+        spent = self._attempted = 0  # iterations of a stage-2 attempt, of the tick's budget
+        attempt = self.settings.max_iter // 2  # at most half of it, the rest for stages 1 + 2
+        if secondary is not None and self._stage2 is not None and \
+                self.last_command is not None and attempt >= 1:
             # neither fits the rate window: ẋ may still be achievable — stage 2 with d = ẋ
             # finds out (exactly on the gaze rows by construction), else the stage-1 QP
             try:
                 cand = self._secondary_in_nullspace(gaze, split, gaze.b, secondary, lb, ub,
-                                                    self.settings.max_iter)
+                                                    attempt)
             except Exception:
                 cand = None
-            spent = self._stage2.iterations
+            spent = self._attempted = self._stage2.iterations
             if cand is not None and np.all(cand >= lb - EXACT_TOL) and \
                     np.all(cand <= ub + EXACT_TOL):
                 self._stage1_raw = self._stage2_answer = cand
-                return gaze.b, cand, spent
+                return gaze.b, cand, spent, None
         H, g = _normal_equations([gaze], self.model.nq)
-        qdot1 = self._stage1.solve(H + STAGE1_REGULARISATION * self._reg, g, lb, ub)
+        qdot1 = self._stage1.solve(H + STAGE1_REGULARISATION * self._reg, g, lb, ub,
+                                   max_iter=self.settings.max_iter - spent)
         self._stage1_raw = qdot1.copy()
         # Clip so that stage 2 is exactly feasible (q̇₁ itself is a solution of it).
         qdot1 = np.clip(qdot1, lb, ub)
-        return gaze.A @ qdot1, qdot1, self._stage1.iterations + spent
+        d = gaze.A @ qdot1
+        grad = gaze.A.T @ (d - gaze.b)
+        pinned = (((qdot1 <= lb + EXACT_TOL) & (grad > PIN_GRADIENT)) |
+                  ((qdot1 >= ub - EXACT_TOL) & (grad < -PIN_GRADIENT)))
+        return d, qdot1, self._stage1.iterations + spent, pinned
 
     def _secondary_in_nullspace(self, gaze: TaskRows, split: GazeSplit, d: np.ndarray,
                                 secondary: list[TaskRows], lb: np.ndarray, ub: np.ndarray,
@@ -244,7 +284,7 @@ class QpController(Controller):
         gaze optima, as the pseudoinverse does.
         """
         n = self.model.nq
-        qdot_p = split.pinv @ d
+        qdot_p = split.particular(gaze.A, d)
         if self._stage2 is None:
             return qdot_p
         Z = split.Z
@@ -391,10 +431,13 @@ class QpController(Controller):
         secondary = self.tasks.secondary_rows(self.model, state)
         status = "solved"
         try:
-            self._stage2_answer = None
+            self._stage2_answer, self._attempted = None, 0
             split = GazeSplit.of(gaze.A, self.W)
             self._stage2 = self._stage2s.get(split.Z.shape[1])
-            d, _, iters = self._gaze_optimum(gaze, split, lb, ub, secondary)
+            d, qdot1, iters, pinned = self._gaze_optimum(gaze, split, lb, ub, secondary)
+            if pinned is not None and pinned.any():  # stage 2 on the joints stage 1 left free
+                split = GazeSplit.of(gaze.A, self.W, pinned, qdot1)
+                self._stage2 = self._stage2s.get(split.Z.shape[1])
             left = self.settings.max_iter - iters  # of the tick's budget (not proxsuite's)
             try:
                 if self._stage2_answer is not None:  # stage 2 already ran with d = ẋ
@@ -417,5 +460,6 @@ class QpController(Controller):
             if not np.all(np.isfinite(qdot)):
                 raise NoSolutionFound(self.solver, "non-finite solution")
         except Exception as exc:  # any solver fault (status, exception): send the safe command
-            return self._fallback(gaze.A, gaze.b, lb, ub, exc, self._stage1.iterations)
+            return self._fallback(gaze.A, gaze.b, lb, ub, exc,
+                                  self._attempted + self._stage1.iterations)
         return ControlResult(np.clip(qdot, lb, ub), status, iters, raw_qdot=qdot)
