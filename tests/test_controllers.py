@@ -80,13 +80,18 @@ def test_qp_equals_pinv_when_unconstrained(solver, priority):
     assert compared >= 40 and (priority == "soft" or weak >= 3), (compared, weak)
 
 
-@pytest.mark.parametrize("solver,priority,ticks", [
-    ("osqp", "soft", 10_000), ("osqp", "strict", 10_000),
-    ("daqp", "soft", 2_000), ("proxsuite", "soft", 2_000), ("daqp", "strict", 2_000),
+@pytest.mark.parametrize("solver,priority,ticks,window", [
+    ("osqp", "soft", 10_000, False), ("osqp", "strict", 10_000, False),
+    ("osqp", "strict", 2_000, True), ("daqp", "soft", 2_000, False),
+    ("proxsuite", "soft", 2_000, False), ("daqp", "strict", 2_000, False),
 ])
-def test_qp_never_leaves_the_limits(solver, priority, ticks):
+def test_qp_never_leaves_the_limits(solver, priority, ticks, window):
     """A new random target every tick — in front, behind, inside the head, 100 m away — and
-    the experiment's tightened head-pitch limit: no command ever crosses a limit."""
+    the experiment's tightened head-pitch limit: no command ever crosses a limit, and the
+    solvers give up (fallbacks) on at most 1 % of the ticks. ``window``: the command fed back
+    as the loop does (the rate window in the bounds); strict priority's stage 2 then gets a
+    gaze optimum pinned to the bounds almost every tick, and must not give up on it (stage 2
+    skipped on ≤ 1 % of the ticks: 23 % when it crawled along that face to its cap)."""
     s = make_system(TASKS / "joint_limits.yaml", [*KINEMATIC, f"controller.qp.solver={solver}",
                                                    f"controller.qp.priority={priority}",
                                                    "tasks.nodding.mode=secondary"], mode="qp")
@@ -113,7 +118,11 @@ def test_qp_never_leaves_the_limits(solver, priority, ticks):
         assert np.all(nxt >= m.lower - 1e-12) and np.all(nxt <= m.upper + 1e-12)
         loop.q = np.clip(nxt, m.lower, m.upper)
         loop.k += 1
+        if window:
+            s.controller.set_last_command(res.qdot)
     assert s.controller.fallbacks <= ticks // 100
+    if window:
+        assert s.controller.stage2_skipped <= ticks // 100
 
 
 def test_strict_priority_leaves_the_gaze_untouched_while_nodding():

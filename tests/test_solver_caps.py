@@ -105,6 +105,32 @@ def test_every_backend_caps_its_iterations_and_the_loop_counts_it(solver, priori
     assert np.all(q >= m.lower - 1e-12) and np.all(q <= m.upper + 1e-12)
 
 
+def test_strict_priority_spends_one_budget_a_tick():
+    """``max_iter`` is one tick's budget across strict priority's solves — the stage-2 attempt
+    with d = ẋ (at most half of it), stage 1 (what the attempt left), stage 2 (what both left):
+    on hostile targets under the rate window with a cap of 200, no tick runs more, and a capped
+    tick reports the whole budget (every iteration it ran, its attempt's too)."""
+    from qp_gaze.bench import hostile_targets
+
+    cap = 200
+    s = make_system(TASKS / "joint_limits.yaml", [*KINEMATIC, "tasks.nodding.mode=secondary",
+                                                   "controller.qp.priority=strict",
+                                                   f"controller.qp.max_iter={cap}"], "qp")
+    c, m = s.controller, s.model
+    q = s.q0.copy()
+    m.update(q)
+    n_capped = 0
+    for r, rdot in hostile_targets(m.tips()[:3], 400):
+        res = c.step(q, r, rdot, 0.0)
+        assert res.iterations <= cap, (res.iterations, res.status)
+        if CAPPED in res.status:
+            n_capped += 1
+            assert res.iterations == cap, (res.iterations, res.status)
+        c.set_last_command(res.qdot)
+        q = np.clip(q + res.qdot * c.dt, m.lower, m.upper)
+    assert n_capped >= 5
+
+
 def _bench(before: bool) -> None:
     """The worst tick (CPU time, and wall time) of each backend over the fast-path fixture's two
     recorded runs (their hostile ticks included); ``before``: with the caps as they were
