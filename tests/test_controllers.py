@@ -120,6 +120,8 @@ def test_qp_never_leaves_the_limits(solver, priority, ticks, window):
         loop.k += 1
         if window:
             s.controller.set_last_command(res.qdot)
+            if res.ok:  # the solver's own answer is inside the bounds (not made so by a clip)
+                assert np.all(res.asked >= lb - 1e-6) and np.all(res.asked <= ub + 1e-6)
     assert s.controller.fallbacks <= ticks // 100
     if window:
         assert s.controller.stage2_skipped <= ticks // 100
