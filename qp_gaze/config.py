@@ -180,8 +180,9 @@ class QpSettings(_Strict):
     eps_rel: Annotated[float, Field(ge=0, le=1e-2, allow_inf_nan=False)]
     # Iteration caps (no solve may block the loop; a capped solve is a counted fallback). The
     # upper bounds keep a capped tick under ~20 ms at the costs measured here (strict priority's
-    # OSQP ≈ 1.8 µs per iteration, proxsuite ≈ 1.7 µs per inner iteration): a larger cap is no
-    # cap. The defaults (tasks/default.yaml) keep one tick under 5 ms.
+    # OSQP ≈ 0.4–1.8 µs per iteration with the machine's load, proxsuite ≈ 1.7 µs per inner
+    # iteration): a larger cap is no cap. The defaults (tasks/default.yaml) keep one tick under
+    # 5 ms (qp-gaze bench prints the worst strict tick).
     max_iter: Annotated[int, Field(ge=1, le=MAX_ITER_CAP)]
     polishing: bool
     scaling: Annotated[int, Field(ge=0, le=100)]

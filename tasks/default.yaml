@@ -20,11 +20,11 @@ controller:
     damping: 1.0e-6      # λ on ‖q̇‖²_W
     eps_abs: 1.0e-7
     eps_rel: 0.0
-    max_iter: 4000       # iteration cap of one tick (OSQP, DAQP, boxqp; strict: both stages);
-                         # a capped solve is a counted fallback. The compiled soft tick's OSQP
-                         # costs ≈ 0.25 µs an iteration (≤ 1 ms capped); strict priority's
-                         # ≈ 1.8 µs (≤ 7 ms capped: 2000 would keep it under 5 ms, but OSQP
-                         # then gives up on 1 % of hostile ticks, soft and strict)
+    max_iter: 4000       # iteration cap of one tick (OSQP, DAQP, boxqp; strict: all its
+                         # solves together); a capped solve is a counted fallback. The compiled
+                         # soft tick's OSQP costs ≈ 0.25 µs an iteration (≤ 1 ms capped);
+                         # strict priority's ≈ 0.4 µs (worst tick ≈ 2–2.5 ms CPU, qp-gaze
+                         # bench; 2000 gives up on 0.7 % of hostile ticks, 4000 on 0.2 %)
     proxsuite_max_iter: 20     # proxsuite: outer iterations per solve (≤ 11 used here), of
     proxsuite_max_iter_in: 10  # ... at most this many inner ones each (its defaults, 10 000 ×
                                # 1 500, let a strict stage-2 solve run 6·10⁶ inner iterations:

@@ -6,12 +6,20 @@ Soft priority (one QP):
     s.t.   max(−v, (q_lo − q)/dt) ≤ q̇ ≤ min(v, (q_hi − q)/dt)
 
 Strict priority (two stages): stage 1 finds the best gaze velocity the bounds allow — ẋ itself
-when the least-norm exact solution fits inside them, else J·q̇₁ from a QP of the gaze rows alone;
+when the least-norm exact solution fits inside them (or, in the rate window, the one nearest the
+last command, or stage 2 run with d = ẋ finds one), else J·q̇₁ from a QP of the gaze rows alone;
 stage 2 moves only in the gaze task's null space, q̇ = q̇_p + Z·z (J·Z = 0), minimising the
 secondary terms + λ‖q̇‖²_W under the same bounds — so whatever the secondary tasks ask, the gaze
-rows get exactly what stage 1 could give them.
+rows get exactly what stage 1 could give them. Two refinements (:class:`GazeSplit`): directions
+of JW^(-1/2) with σ ≤ :data:`WEAK_SIGMA` (the vertical disparity of two tips converged on one
+target, σ → 0) are not imposed but weighed in stage 2 with the gaze task's weight, as soft
+priority weighs them — imposed, their q̇ = (uᵀẋ)/σ and a null space that turns from tick to tick
+swapped eye tilt and head pitch for a tick in the rendered nodding run; and after a stage-1 QP,
+the joints it holds at a bound the gaze pushes against stay there (in every gaze optimum), so
+stage 2 moves only the others instead of crawling along that face of the bounds.
 Without active bounds and without secondary tasks, strict gives the W-least-norm q̇ = J#ẋ of
-the pseudoinverse, and soft gives damped least squares with λ_pinv² = λ.
+the pseudoinverse (along weak directions damped least squares with λ/w_g), and soft gives damped
+least squares with λ_pinv² = λ.
 
 Soft priority runs on a compiled tick (:mod:`qp_gaze.kernels.soft_tick`: kinematics, tasks, H, g and
 bounds in one call, then the backend; with ``boxqp`` the solve too) when every task has a
@@ -27,7 +35,8 @@ unclipped pseudoinverse).
 No solve blocks the loop: every solver stops at an iteration cap (``max_iter``; proxsuite's
 ``proxsuite_max_iter`` × ``proxsuite_max_iter_in``, :mod:`qp_gaze.controllers.backends`), and a
 capped solve is a fallback whose status says ``iteration cap reached``. ``max_iter`` is the
-budget of one tick: strict priority's stage 2 gets what stage 1 left of it. When stage 2 fails
+budget of one tick: in strict priority the attempt with d = ẋ gets at most half of it, stage 1
+what the attempt left, stage 2 what both left (a capped tick reports them all). When stage 2 fails
 (capped or not), the gaze-optimal stage-1 command is sent with the status ``fallback: stage 2:
 …`` (counted in :attr:`QpController.stage2_skipped`).
 """
@@ -143,7 +152,7 @@ class QpController(Controller):
     priority: ``soft`` (weighted sum) | ``strict`` (secondary tasks inside the gaze optimum).
     damping: λ, weight of ‖q̇‖²_W.
     eps_abs, eps_rel, polishing: solver tolerances (polishing: OSQP only).
-    max_iter: iteration cap of one tick (OSQP, DAQP, boxqp; strict: both stages together).
+    max_iter: iteration cap of one tick (OSQP, DAQP, boxqp; strict: all its solves together).
     proxsuite_max_iter, proxsuite_max_iter_in: proxsuite's caps — outer iterations per solve,
         inner iterations per outer one.
     scaling: OSQP's Ruiz equilibration passes on the box-constrained QPs — soft priority and
