@@ -11,7 +11,7 @@ import pytest
 from numba import njit
 
 from qp_gaze.config import load_config
-from qp_gaze.controllers.qp import _normal_equations
+from qp_gaze.controllers.qp import GazeSplit, _normal_equations
 from qp_gaze.errors import ConfigError
 from qp_gaze.loop import Loop
 from qp_gaze.system import build
@@ -253,7 +253,13 @@ def test_a_task_from_this_file_acts_in_every_controller(mode, priority):
         m = with_task.model
         m.update(q)
         gaze = with_task.tasks.primary_rows(m, TickState(q, r, rdot, t))
-        np.testing.assert_allclose(gaze.A @ a.qdot, gaze.b, atol=1e-6)
+        err = gaze.A @ a.qdot - gaze.b
+        if priority == "strict":  # exactly on the strong directions; the weak one (σ = 0.015
+            # here, the tips' vertical disparity) strict priority weighs like the gaze task
+            split = GazeSplit.of(gaze.A, with_task.controller.W)
+            assert split.weak.shape[0] == 1
+            err -= split.weak.T @ (split.weak @ err)
+        np.testing.assert_allclose(err, 0.0, atol=1e-6)
     if mode == "qp" and priority == "soft":
         assert with_task.controller._tick is not None  # compiled, not the numpy path
 
