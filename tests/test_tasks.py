@@ -210,6 +210,15 @@ def _state(s, t=0.3):
     return _CONVERGED[0].copy(), r, np.array([0.05, -0.02, 0.01]), t
 
 
+def _strong(ctrl, J, err):
+    """The gaze residual ``err`` on the strong directions of J (the ones strict priority imposes
+    exactly): the converged state's weak one (σ = 0.015, the tips' vertical disparity) strict
+    priority weighs like the gaze task (qp_gaze.controllers.qp.GazeSplit)."""
+    split = GazeSplit.of(J, ctrl.W)
+    assert split.weak.shape[0] == 1
+    return err - split.weak.T @ (split.weak @ err)
+
+
 def _numpy_problem(s, q, r, rdot, t):
     """The soft QP from the numpy path: primary rows (feed-forwards in), secondary rows."""
     c, m = s.controller, s.model
@@ -254,11 +263,8 @@ def test_a_task_from_this_file_acts_in_every_controller(mode, priority):
         m.update(q)
         gaze = with_task.tasks.primary_rows(m, TickState(q, r, rdot, t))
         err = gaze.A @ a.qdot - gaze.b
-        if priority == "strict":  # exactly on the strong directions; the weak one (σ = 0.015
-            # here, the tips' vertical disparity) strict priority weighs like the gaze task
-            split = GazeSplit.of(gaze.A, with_task.controller.W)
-            assert split.weak.shape[0] == 1
-            err -= split.weak.T @ (split.weak @ err)
+        if priority == "strict":
+            err = _strong(with_task.controller, gaze.A, err)
         np.testing.assert_allclose(err, 0.0, atol=1e-6)
     if mode == "qp" and priority == "soft":
         assert with_task.controller._tick is not None  # compiled, not the numpy path
@@ -336,7 +342,9 @@ def test_feed_forward_reaches_the_gaze_rows_of_every_controller():
         st = TickState(q, r, rdot, t)
         gaze = s.tasks.primary.rows(s.model, st)  # without the feed-forward
         want = gaze.b + np.tile([0.1, -0.2, 0.05], len(s.model.eyes))
-        np.testing.assert_allclose(gaze.A @ res.qdot, want, atol=1e-6)
+        err = gaze.A @ res.qdot - want
+        np.testing.assert_allclose(err if mode == "pinv" else _strong(s.controller, gaze.A, err),
+                                   0.0, atol=1e-6)
 
 
 @pytest.mark.parametrize("mode,extra", [("qp", []), ("qp", ["controller.qp.solver=boxqp"]),
