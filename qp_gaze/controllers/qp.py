@@ -6,12 +6,20 @@ Soft priority (one QP):
     s.t.   max(−v, (q_lo − q)/dt) ≤ q̇ ≤ min(v, (q_hi − q)/dt)
 
 Strict priority (two stages): stage 1 finds the best gaze velocity the bounds allow — ẋ itself
-when the least-norm exact solution fits inside them, else J·q̇₁ from a QP of the gaze rows alone;
+when the least-norm exact solution fits inside them (or, in the rate window, the one nearest the
+last command, or stage 2 run with d = ẋ finds one), else J·q̇₁ from a QP of the gaze rows alone;
 stage 2 moves only in the gaze task's null space, q̇ = q̇_p + Z·z (J·Z = 0), minimising the
 secondary terms + λ‖q̇‖²_W under the same bounds — so whatever the secondary tasks ask, the gaze
-rows get exactly what stage 1 could give them.
+rows get exactly what stage 1 could give them. Two refinements (:class:`GazeSplit`): directions
+of JW^(-1/2) with σ ≤ :data:`WEAK_SIGMA` (the vertical disparity of two tips converged on one
+target, σ → 0) are not imposed but weighed in stage 2 with the gaze task's weight, as soft
+priority weighs them — imposed, their q̇ = (uᵀẋ)/σ and a null space that turns from tick to tick
+swapped eye tilt and head pitch for a tick in the rendered nodding run; and after a stage-1 QP,
+the joints it holds at a bound the gaze pushes against stay there (in every gaze optimum), so
+stage 2 moves only the others instead of crawling along that face of the bounds.
 Without active bounds and without secondary tasks, strict gives the W-least-norm q̇ = J#ẋ of
-the pseudoinverse, and soft gives damped least squares with λ_pinv² = λ.
+the pseudoinverse (along weak directions damped least squares with λ/w_g), and soft gives damped
+least squares with λ_pinv² = λ.
 
 Soft priority runs on a compiled tick (:mod:`qp_gaze.kernels.soft_tick`: kinematics, tasks, H, g and
 bounds in one call, then the backend; with ``boxqp`` the solve too) when every task has a
@@ -27,7 +35,8 @@ unclipped pseudoinverse).
 No solve blocks the loop: every solver stops at an iteration cap (``max_iter``; proxsuite's
 ``proxsuite_max_iter`` × ``proxsuite_max_iter_in``, :mod:`qp_gaze.controllers.backends`), and a
 capped solve is a fallback whose status says ``iteration cap reached``. ``max_iter`` is the
-budget of one tick: strict priority's stage 2 gets what stage 1 left of it. When stage 2 fails
+budget of one tick: in strict priority the attempt with d = ẋ gets at most half of it, stage 1
+what the attempt left, stage 2 what both left (a capped tick reports them all). When stage 2 fails
 (capped or not), the gaze-optimal stage-1 command is sent with the status ``fallback: stage 2:
 …`` (counted in :attr:`QpController.stage2_skipped`).
 """
@@ -43,6 +52,7 @@ import numpy as np
 from qp_gaze.controllers.backends import (
     BACKENDS,
     CAPPED,
+    QpBackend,
     SolverSettings,
     capped,
     osqp_settings,
@@ -65,6 +75,16 @@ STAGE2_SCALING = 10  # OSQP's Ruiz passes in strict priority's stage 2 (its defa
 # [rad/s or m/s] a stage-2 answer this far outside the bounds still shows ẋ achievable (the
 # solvers' tolerance; the answer is clipped into the bounds like every other)
 EXACT_TOL = 1e-6
+# [m/s per rad/s, of JW^(-1/2)] directions of the gaze rows with a singular value below this are
+# weak: strict priority does not impose them, it weighs them in stage 2 (as soft priority does).
+# Two virtual tips converged on one target cannot be moved apart vertically (σ → 0, 1e-8–1e-5 in
+# the nodding run); imposed, that direction's q̇ = (uᵀẋ)/σ and the null space left to stage 2
+# turn from tick to tick with the rounding of J (rendered nodding: neck roll ±0.17 rad/s, then eye
+# tilt and head pitch swapped for a tick). Above ~0.1 the directions move by less than a tenth
+# per tick (J changes by ~0.01 a tick) and the weighed answer is within 1 % of the imposed one.
+WEAK_SIGMA = 0.1
+# [m/s per rad/s·m/s] |∇f| of the gaze rows above which stage 1's q̇ at a bound is pinned there
+PIN_GRADIENT = 1e-9
 
 
 _BOXQP_FAILURES = {box_qp.MAX_ITER_FAILED: CAPPED, box_qp.NOT_CONVEX:
@@ -80,13 +100,59 @@ def _normal_equations(rows: list[TaskRows], nq: int) -> tuple[np.ndarray, np.nda
     return H, g
 
 
+@dataclasses.dataclass(slots=True)
+class GazeSplit:
+    """The gaze rows J (m × n) split by the SVD J_F·W_F^(-1/2) = U·S·Vᵀ of their free columns
+    F (every joint, or those stage 1 did not pin) at :data:`WEAK_SIGMA`: r strong directions
+    (σ > WEAK_SIGMA, imposed exactly by strict priority), the others weak.
+
+    fixed: the pinned joints' q̇ (0 elsewhere); pinv = W^(-1/2)·V_r·S_r⁻¹·U_rᵀ on the rows F
+    (n × m, 0 on the pinned rows), so that q̇_p = fixed + pinv·(d − J·fixed) gets J·q̇_p = d on
+    the strong directions, W-least-norm on F; Z = W^(-1/2)·V[r:]ᵀ on the rows F (n × (|F| − r)):
+    the free joints' null space of the strong directions (J's own null space and its weak
+    directions); weak = U[:, r:]ᵀ ((m − r) × m).
+    """
+
+    pinv: np.ndarray
+    Z: np.ndarray
+    weak: np.ndarray
+    fixed: np.ndarray
+
+    @classmethod
+    def of(cls, J: np.ndarray, W: np.ndarray, pinned: np.ndarray | None = None,
+           at: np.ndarray | None = None) -> GazeSplit:
+        """``pinned``: joints held at ``at`` (their stage-1 q̇), None: none."""
+        m, n = J.shape
+        w_is = 1.0 / np.sqrt(W)
+        fixed = np.zeros(n)
+        if pinned is None or not pinned.any():
+            U, S, Vt = np.linalg.svd(J * w_is, full_matrices=True)
+            r = int(np.count_nonzero(S > WEAK_SIGMA))
+            pinv = (w_is[:, None] * (Vt[:r].T / S[:r])) @ U[:, :r].T
+            return cls(pinv, w_is[:, None] * Vt[r:].T, U[:, r:].T, fixed)
+        free = ~pinned
+        fixed[pinned] = at[pinned]
+        wf = w_is[free]
+        U, S, Vt = np.linalg.svd(J[:, free] * wf, full_matrices=True)
+        r = int(np.count_nonzero(S > WEAK_SIGMA))
+        pinv = np.zeros((n, m))
+        pinv[free] = (wf[:, None] * (Vt[:r].T / S[:r])) @ U[:, :r].T
+        Z = np.zeros((n, int(free.sum()) - r))
+        Z[free] = wf[:, None] * Vt[r:].T
+        return cls(pinv, Z, U[:, r:].T, fixed)
+
+    def particular(self, J: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """q̇_p: the pinned joints at their q̇, J·q̇_p = d on the strong directions."""
+        return self.fixed + self.pinv @ (d - J @ self.fixed)
+
+
 class QpController(Controller):
     """Args (YAML ``controller.qp``):
     solver: ``osqp`` | ``daqp`` | ``proxsuite`` | ``boxqp`` (compiled active set; soft only).
     priority: ``soft`` (weighted sum) | ``strict`` (secondary tasks inside the gaze optimum).
     damping: λ, weight of ‖q̇‖²_W.
     eps_abs, eps_rel, polishing: solver tolerances (polishing: OSQP only).
-    max_iter: iteration cap of one tick (OSQP, DAQP, boxqp; strict: both stages together).
+    max_iter: iteration cap of one tick (OSQP, DAQP, boxqp; strict: all its solves together).
     proxsuite_max_iter, proxsuite_max_iter_in: proxsuite's caps — outer iterations per solve,
         inner iterations per outer one.
     scaling: OSQP's Ruiz equilibration passes on the box-constrained QPs — soft priority and
@@ -146,78 +212,93 @@ class QpController(Controller):
             self._osqp_c = osqp_c.OsqpC(n, **osqp_settings(self.settings))
             self._stage1 = self._stage2 = None
             return
-        backend = BACKENDS[self.solver]
-        self._stage1 = backend(n, 0, self.settings)
-        k = n - m  # dimension of the gaze task's null space
-        # stage 2's constraints Z·z are dense and unevenly scaled: OSQP needs its equilibration
-        # there (nodding, strict: 3.2 px max error without it, 1.5 px with it)
+        self._stage1 = BACKENDS[self.solver](n, 0, self.settings)
+        # strict priority's stage 2: one workspace per null-space dimension k — n − m, plus one
+        # per weak gaze direction (GazeSplit; the converged tips' vertical disparity almost
+        # always) —, each set up here and warm-started from its own last solve. Its constraints
+        # Z·z are dense and unevenly scaled: OSQP needs its equilibration there (nodding,
+        # strict: 3.2 px max error without it, 1.5 px with it).
         stage2 = dataclasses.replace(self.settings, scaling=STAGE2_SCALING)
-        self._stage2 = (backend(k, n, stage2, box=False)
-                        if self.priority == "strict" and k > 0 else None)
+        self._stage2s: dict[int, QpBackend] = (
+            {k: BACKENDS[self.solver](k, n, stage2, box=False)
+             for k in range(1, n + 1)} if self.priority == "strict" else {})
+        self._stage2 = self._stage2s.get(n - m)  # this tick's (None: no null space)
 
-    def _gaze_optimum(self, gaze: TaskRows, lb: np.ndarray, ub: np.ndarray,
+    def _gaze_optimum(self, gaze: TaskRows, split: GazeSplit, lb: np.ndarray, ub: np.ndarray,
                       secondary: list[TaskRows] | None = None
-                      ) -> tuple[np.ndarray, np.ndarray, int]:
-        """Stage 1: the best achievable gaze velocity J·q̇₁ under the bounds.
+                      ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray | None]:
+        """Stage 1: the best achievable gaze velocity J·q̇₁ under the bounds, and the joints
+        stage 2 must keep where q̇₁ has them (None: none).
 
         If the W-least-norm exact solution J#ẋ — or the exact solution nearest the last command
         sent, q̇_c + J#(ẋ − J·q̇_c), when the bounds hold a rate window around q̇_c — lies inside
         the bounds, ẋ itself is achievable and no QP is needed (this also avoids the
         ill-conditioned stage-1 QP, whose regularisation biases the gaze rows, in the common
-        case).
+        case). J# = ``split.pinv``: exact on the strong directions (both are points of stage 2
+        with d = ẋ).
+
+        Else q̇₁ from the stage-1 QP, d = J·q̇₁. Every minimiser of f = ½‖J·q̇ − ẋ‖² in the
+        bounds has J·q̇ = d, hence the same gradient ∇f = Jᵀ(d − ẋ), and KKT holds a joint with
+        ∇f ≠ 0 at the bound it pushes against: in every gaze optimum. Those are pinned — stage 2
+        moves only the others (a thin face of the bounds is otherwise where a first-order
+        solver crawls: hostile targets under the rate window ran stage 2 to its cap on 22 % of
+        the ticks).
         """
-        Winv = 1.0 / self.W
-        JWi = gaze.A * Winv
-        try:
-            M = JWi @ gaze.A.T
-            exact = JWi.T @ np.linalg.solve(M, gaze.b)
-            # in the rate window, the exact solution nearest the last command sent (the
-            # least-norm one may lie outside the window while ẋ is still achievable)
-            c = None if self.last_command is None else np.nan_to_num(self.last_command)
-            near = None if c is None else c + JWi.T @ np.linalg.solve(M, gaze.b - gaze.A @ c)
-        except np.linalg.LinAlgError:
-            exact = near = None
+        exact = split.pinv @ gaze.b
+        # in the rate window, the exact solution nearest the last command sent (the least-norm
+        # one may lie outside the window while ẋ is still achievable)
+        c = None if self.last_command is None else np.nan_to_num(self.last_command)
+        near = None if c is None else c + split.pinv @ (gaze.b - gaze.A @ c)
         for cand in (exact, near):
             if cand is not None and np.all(cand >= lb) and np.all(cand <= ub):
                 self._stage1_raw = cand
-                return gaze.b, cand, 0
-        spent = 0  # iterations of a stage-2 attempt, of the tick's budget
-        if secondary is not None and self._stage2 is not None and self.last_command is not None:
+                return gaze.b, cand, 0, None
+        spent = self._attempted = 0  # iterations of a stage-2 attempt, of the tick's budget
+        attempt = self.settings.max_iter // 2  # at most half of it, the rest for stages 1 + 2
+        if secondary is not None and self._stage2 is not None and \
+                self.last_command is not None and attempt >= 1:
             # neither fits the rate window: ẋ may still be achievable — stage 2 with d = ẋ
             # finds out (exactly on the gaze rows by construction), else the stage-1 QP
             try:
-                cand = self._secondary_in_nullspace(gaze.A, gaze.b, secondary, lb, ub,
-                                                    self.settings.max_iter)
+                cand = self._secondary_in_nullspace(gaze, split, gaze.b, secondary, lb, ub,
+                                                    attempt)
             except Exception:
                 cand = None
-            spent = self._stage2.iterations
+            spent = self._attempted = self._stage2.iterations
             if cand is not None and np.all(cand >= lb - EXACT_TOL) and \
                     np.all(cand <= ub + EXACT_TOL):
                 self._stage1_raw = self._stage2_answer = cand
-                return gaze.b, cand, spent
+                return gaze.b, cand, spent, None
         H, g = _normal_equations([gaze], self.model.nq)
-        qdot1 = self._stage1.solve(H + STAGE1_REGULARISATION * self._reg, g, lb, ub)
+        qdot1 = self._stage1.solve(H + STAGE1_REGULARISATION * self._reg, g, lb, ub,
+                                   max_iter=self.settings.max_iter - spent)
         self._stage1_raw = qdot1.copy()
         # Clip so that stage 2 is exactly feasible (q̇₁ itself is a solution of it).
         qdot1 = np.clip(qdot1, lb, ub)
-        return gaze.A @ qdot1, qdot1, self._stage1.iterations + spent
+        d = gaze.A @ qdot1
+        grad = gaze.A.T @ (d - gaze.b)
+        pinned = (((qdot1 <= lb + EXACT_TOL) & (grad > PIN_GRADIENT)) |
+                  ((qdot1 >= ub - EXACT_TOL) & (grad < -PIN_GRADIENT)))
+        return d, qdot1, self._stage1.iterations + spent, pinned
 
-    def _secondary_in_nullspace(self, J: np.ndarray, d: np.ndarray, secondary: list[TaskRows],
-                                lb: np.ndarray, ub: np.ndarray, max_iter: int) -> np.ndarray:
-        """Stage 2: q̇ = q̇_p + Z·z with J·q̇_p = d (W-least-norm) and J·Z = 0, so the gaze rows
-        get exactly d whatever z is; z minimises the secondary terms + λ‖q̇‖²_W in the bounds.
+    def _secondary_in_nullspace(self, gaze: TaskRows, split: GazeSplit, d: np.ndarray,
+                                secondary: list[TaskRows], lb: np.ndarray, ub: np.ndarray,
+                                max_iter: int) -> np.ndarray:
+        """Stage 2: q̇ = q̇_p + Z·z with q̇_p = ``split.pinv``·d (W-least-norm) and Z the null
+        space of the strong gaze directions, so those get exactly d whatever z is; z minimises
+        the secondary terms + λ‖q̇‖²_W + w_g‖U_wᵀ(J·q̇ − d)‖² (the weak directions, weighted as
+        the gaze task is) in the bounds.
 
         Runs even without secondary rows: λ‖q̇‖²_W then picks the W-least-norm q̇ among the
         gaze optima, as the pseudoinverse does.
         """
-        n, m = self.model.nq, J.shape[0]
-        w_is = 1.0 / np.sqrt(self.W)
-        U, S, Vt = np.linalg.svd(J * w_is, full_matrices=True)
-        keep = 1e-12 * S[0] < S
-        qdot_p = w_is * (Vt[:m][keep].T @ ((U[:, keep].T @ d) / S[keep]))
+        n = self.model.nq
+        qdot_p = split.particular(gaze.A, d)
         if self._stage2 is None:
             return qdot_p
-        Z = w_is[:, None] * Vt[m:].T
+        Z = split.Z
+        if split.weak.shape[0]:
+            secondary = [*secondary, TaskRows(split.weak @ gaze.A, split.weak @ d, gaze.weight)]
         H2, g2 = _normal_equations(secondary, n)
         H2 += self.damping * self._reg
         Hz = Z.T @ H2 @ Z
@@ -359,8 +440,13 @@ class QpController(Controller):
         secondary = self.tasks.secondary_rows(self.model, state)
         status = "solved"
         try:
-            self._stage2_answer = None
-            d, _, iters = self._gaze_optimum(gaze, lb, ub, secondary)
+            self._stage2_answer, self._attempted = None, 0
+            split = GazeSplit.of(gaze.A, self.W)
+            self._stage2 = self._stage2s.get(split.Z.shape[1])
+            d, qdot1, iters, pinned = self._gaze_optimum(gaze, split, lb, ub, secondary)
+            if pinned is not None and pinned.any():  # stage 2 on the joints stage 1 left free
+                split = GazeSplit.of(gaze.A, self.W, pinned, qdot1)
+                self._stage2 = self._stage2s.get(split.Z.shape[1])
             left = self.settings.max_iter - iters  # of the tick's budget (not proxsuite's)
             try:
                 if self._stage2_answer is not None:  # stage 2 already ran with d = ẋ
@@ -368,7 +454,8 @@ class QpController(Controller):
                 else:
                     if left < 1 and self._stage2 is not None and self.solver != "proxsuite":
                         raise capped(self.solver, f"stage 1 used the tick's {iters} iterations")
-                    qdot = self._secondary_in_nullspace(gaze.A, d, secondary, lb, ub, left)
+                    qdot = self._secondary_in_nullspace(gaze, split, d, secondary, lb, ub,
+                                                        left)
                     iters += self._stage2.iterations if self._stage2 else 0
             except Exception as exc:
                 # When bounds pin the gaze optimum, stage 2's feasible set is a thin face that
@@ -382,5 +469,6 @@ class QpController(Controller):
             if not np.all(np.isfinite(qdot)):
                 raise NoSolutionFound(self.solver, "non-finite solution")
         except Exception as exc:  # any solver fault (status, exception): send the safe command
-            return self._fallback(gaze.A, gaze.b, lb, ub, exc, self._stage1.iterations)
+            return self._fallback(gaze.A, gaze.b, lb, ub, exc,
+                                  self._attempted + self._stage1.iterations)
         return ControlResult(np.clip(qdot, lb, ub), status, iters, raw_qdot=qdot)
