@@ -80,6 +80,27 @@ def test_board_renders_where_it_is_and_is_numbered_from_its_black_corner(head, r
         assert not raw.aligned and raw.uv == pytest.approx(corners.uv, abs=0.25)
 
 
+@pytest.mark.parametrize("axis", [0, 1])
+def test_a_board_lit_unevenly_is_aligned_as_well_as_an_even_one(head, axis):
+    """The scene's lights make a board ≈ 0.5 % brighter per 100 px down a narrow image, which
+    against a flat template put the narrow principal points 0.5 px off (align.py, Shading).
+    A render made 5 % brighter per 100 px along x or y: every corner still within 0.01 px of
+    the truth (the flat template: 0.026–0.037 px)."""
+    model, sim = head
+    q = np.zeros(model.n_joints)
+    sim.reset(q)
+    cam = "left_narrow"
+    pose = compose(sim.camera_pose(cam), (rot_z(0.17) @ FACING @ rot_x(0.4),
+                                          np.array([0.004, 0.0, 0.55])))
+    img = SimRig(sim).images(Shot("board", 0, q, (cam,), pose))[cam].astype(float)
+    ramp = 1.0 + 0.05 * (np.indices(img.shape[:2])[1 - axis] - img.shape[1 - axis] / 2) / 100
+    lit = np.clip(np.round(img * ramp[..., None]), 0, 255).astype(np.uint8)
+    corners = detect(lit, BOARD)
+    assert corners is not None and corners.aligned
+    err = np.linalg.norm(corners.uv - _truth(sim, cam, pose), axis=1)
+    assert err.max() < 0.01, err.max()
+
+
 def test_an_alignment_that_moved_the_grid_or_found_no_board_is_refused(head):
     """align() keeps nothing it cannot trust: a start a third of a square off (it converges
     back onto the board, further than MAX_SHIFT_SQUARES from where it started), an image so

@@ -40,8 +40,9 @@ def calibrated(tmp_path_factory):
 
 def test_simulated_head_is_calibrated_within_tolerance(calibrated):
     """12 views per stage and eye (the default 20 does better; see the README): the issue's
-    targets — except a narrow camera's principal point (≈ 0.5–0.7 px at 12 views, target
-    0.5 px), which no prediction needs (the mapping error below is what gaze uses)."""
+    targets, the principal points well inside theirs (0.5 px): within 0.3 px, narrow cameras
+    too (≈ 0.1 px; 0.56–0.67 px when the alignment's template was not shaded like the lit
+    board, calibration/align.py)."""
     out, _, s = calibrated
     assert (out / "calibration.yaml").is_file() and (out / "report.md").is_file()
     assert (out / "figures" / "corners.png").is_file()
@@ -53,8 +54,7 @@ def test_simulated_head_is_calibrated_within_tolerance(calibrated):
     for cam, d in t["intrinsics"].items():
         e = d["calibrated"]
         assert abs(e["fx_pct"]) < 0.1 and abs(e["fy_pct"]) < 0.1, cam
-        limit = 0.3 if "wide" in cam else 1.0  # a 22° camera's principal point: see README
-        assert abs(e["cx_px"]) < limit and abs(e["cy_px"]) < limit, cam
+        assert abs(e["cx_px"]) < 0.3 and abs(e["cy_px"]) < 0.3, cam
         assert abs(d["nominal"]["fx_pct"]) > 0.1  # there was something to calibrate
     for eye, d in t["wide_narrow"].items():
         assert d["calibrated"]["rotation_deg"] < 0.05, eye

@@ -10,6 +10,22 @@ image's contrast and brightness): the template is the board's own picture
 pull on the fit; the start is the detector's corners; the corners are H·(the template's
 corners).
 
+**Shading.** ECC's photometric model is one gain and one offset for the whole template, but a
+lit board is not evenly bright: the scene's spotlights make the white squares of a narrow
+view ≈ 0.5 % brighter per 100 px down the image (218 → 220 grey levels across the board).
+Against a flat template that gradient pulls the homography towards a keystone of the same
+sign in every view — the signature of a camera turned about its x axis with its principal
+point moved the other way, which a 22° camera's calibration cannot tell from a true one: it
+put the narrow cameras' cy +0.4–0.6 px off in every head (ideal renders with the same
+gradient imposed: +0.43 px; without it: −0.02 px), and their focal lengths 0.03–0.04 %.
+So the template is shaded first (:func:`shaded`): the image warped back onto the template
+through the start's H, I(H·p), is fitted by least squares as b + T(p)·(g₀ + g₁·x + g₂·y)
+(T ∈ [0, 1] the template, x, y ∈ [−1, 1] across it; a linear gain field: a quadratic one
+fitted the blur as well: 1.5–2 times the corner error), and ECC aligns T·g. On the same
+renders: cy within 0.03 px, focal lengths within 0.01 %; the lights switched off instead gave
+the same. The start's H (SB's corners, ≈ 0.03 px) is close enough for a smooth field: fitted
+again after the alignment, it changed nothing.
+
 Measured on MuJoCo renders of one head (140 images, every kind of view of ``qp-gaze
 calibrate``), corner error against the true projection, RMS per image, mean: narrow cameras
 0.003–0.004 px (``findChessboardCornersSB``: 0.017–0.043 px), wide cameras 0.007–0.012 px
@@ -41,6 +57,29 @@ GAUSS_FILTER_PX = 1  # ECC's smoothing of both images (odd; 1: none)
 CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 60, 1e-7)
 MIN_CORRELATION = 0.8
 MAX_SHIFT_SQUARES = 0.15
+
+
+SHADING_STEP = 2  # every 2nd row and column of the template enters the shading fit
+
+
+def shaded(tpl: np.ndarray, gray: np.ndarray, H: np.ndarray) -> np.ndarray:
+    """The template ``tpl`` (float32, 0 black … 255 white) under the image's illumination:
+    T(p)·(g₀ + g₁·x + g₂·y), the gain field least-squares fitted to I(H·p) ≈ b + T(p)·g(p)
+    (``gray``: the image; H: image ← template, the ECC warp; x, y ∈ [−1, 1] across the
+    template). ECC is blind to the field's overall scale; a blank image gives g ≈ 0, and a
+    template ECC cannot align."""
+    h, w = tpl.shape
+    warped = cv2.warpPerspective(np.asarray(gray, np.float32), H, (w, h),
+                                 flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+    k = SHADING_STEP
+    y, x = np.mgrid[0:h:k, 0:w:k].astype(np.float64)
+    x, y = 2.0 * x / (w - 1) - 1.0, 2.0 * y / (h - 1) - 1.0
+    t = tpl[::k, ::k] / 255.0
+    A = np.stack([np.ones_like(t), t, t * x, t * y], axis=-1).reshape(-1, 4)
+    coef = np.linalg.lstsq(A, warped[::k, ::k].reshape(-1), rcond=None)[0]
+    y, x = np.mgrid[0:h, 0:w].astype(np.float32)
+    gain = coef[1] + coef[2] * (2.0 * x / (w - 1) - 1.0) + coef[3] * (2.0 * y / (h - 1) - 1.0)
+    return np.ascontiguousarray(tpl * gain, np.float32)
 
 
 @lru_cache(maxsize=64)
@@ -75,7 +114,7 @@ def align(gray: np.ndarray, corners: np.ndarray, board: Board, square_px: float
         return None
     H = (H / H[2, 2]).astype(np.float32)
     try:
-        cc, H = cv2.findTransformECC(tpl, np.asarray(gray, np.float32), H,
+        cc, H = cv2.findTransformECC(shaded(tpl, gray, H), np.asarray(gray, np.float32), H,
                                      cv2.MOTION_HOMOGRAPHY, CRITERIA, None, GAUSS_FILTER_PX)
     except cv2.error:  # did not converge, or the warp left the image
         return None
