@@ -80,24 +80,32 @@ def test_board_renders_where_it_is_and_is_numbered_from_its_black_corner(head, r
         assert not raw.aligned and raw.uv == pytest.approx(corners.uv, abs=0.25)
 
 
-@pytest.mark.parametrize("axis", [0, 1])
-def test_a_board_lit_unevenly_is_aligned_as_well_as_an_even_one(head, axis):
+@pytest.mark.parametrize("case", ["brighter along x", "brighter along y", "off the edge"])
+def test_a_board_lit_unevenly_or_cut_by_the_edge_is_aligned_as_well(head, case):
     """The scene's lights make a board ≈ 0.5 % brighter per 100 px down a narrow image, which
     against a flat template put the narrow principal points 0.5 px off (align.py, Shading).
-    A render made 5 % brighter per 100 px along x or y: every corner still within 0.01 px of
-    the truth (the flat template: 0.026–0.037 px)."""
+    A render made 5 % brighter per 100 px along x or y, and a card that runs out of the image
+    (its white border and the edge of the template beyond the right and bottom edges, which
+    the shading fit must not take for black): every corner within 0.01 px of the truth (flat
+    template: 0.026–0.037 px; the fit over the pixels outside the image: 0.09 px)."""
     model, sim = head
     q = np.zeros(model.n_joints)
     sim.reset(q)
     cam = "left_narrow"
-    pose = compose(sim.camera_pose(cam), (rot_z(0.17) @ FACING @ rot_x(0.4),
-                                          np.array([0.004, 0.0, 0.55])))
+    T_cb = ((FACING @ rot_x(0.3), np.array([0.05, 0.03, 0.55])) if case == "off the edge" else
+            (rot_z(0.17) @ FACING @ rot_x(0.4), np.array([0.004, 0.0, 0.55])))
+    pose = compose(sim.camera_pose(cam), T_cb)
     img = SimRig(sim).images(Shot("board", 0, q, (cam,), pose))[cam].astype(float)
-    ramp = 1.0 + 0.05 * (np.indices(img.shape[:2])[1 - axis] - img.shape[1 - axis] / 2) / 100
-    lit = np.clip(np.round(img * ramp[..., None]), 0, 255).astype(np.uint8)
-    corners = detect(lit, BOARD)
+    if case != "off the edge":
+        axis = 1 if case.endswith("x") else 0  # image axis: 1 columns (x), 0 rows (y)
+        ramp = 1.0 + 0.05 * (np.indices(img.shape[:2])[axis] - img.shape[axis] / 2) / 100
+        img = img * ramp[..., None]
+    corners = detect(np.clip(np.round(img), 0, 255).astype(np.uint8), BOARD)
     assert corners is not None and corners.aligned
-    err = np.linalg.norm(corners.uv - _truth(sim, cam, pose), axis=1)
+    truth = _truth(sim, cam, pose)
+    if case == "off the edge":
+        assert truth[:, 0].max() > 600 and truth[:, 1].max() > 400  # near both edges
+    err = np.linalg.norm(corners.uv - truth, axis=1)
     assert err.max() < 0.01, err.max()
 
 

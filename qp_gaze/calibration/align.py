@@ -65,18 +65,20 @@ SHADING_STEP = 2  # every 2nd row and column of the template enters the shading 
 def shaded(tpl: np.ndarray, gray: np.ndarray, H: np.ndarray) -> np.ndarray:
     """The template ``tpl`` (float32, 0 black … 255 white) under the image's illumination:
     T(p)·(g₀ + g₁·x + g₂·y), the gain field least-squares fitted to I(H·p) ≈ b + T(p)·g(p)
-    (``gray``: the image; H: image ← template, the ECC warp; x, y ∈ [−1, 1] across the
-    template). ECC is blind to the field's overall scale; a blank image gives g ≈ 0, and a
-    template ECC cannot align."""
+    over the template's pixels that H puts inside the image (``gray``: the image; H: image ←
+    template, the ECC warp; x, y ∈ [−1, 1] across the template). ECC is blind to the field's
+    overall scale; a blank image gives g ≈ 0, and a template ECC cannot align."""
     h, w = tpl.shape
-    warped = cv2.warpPerspective(np.asarray(gray, np.float32), H, (w, h),
-                                 flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+    inv = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    warped = cv2.warpPerspective(np.asarray(gray, np.float32), H, (w, h), flags=inv)
+    inside = cv2.warpPerspective(np.ones(gray.shape[:2], np.float32), H, (w, h), flags=inv)
     k = SHADING_STEP
     y, x = np.mgrid[0:h:k, 0:w:k].astype(np.float64)
     x, y = 2.0 * x / (w - 1) - 1.0, 2.0 * y / (h - 1) - 1.0
     t = tpl[::k, ::k] / 255.0
-    A = np.stack([np.ones_like(t), t, t * x, t * y], axis=-1).reshape(-1, 4)
-    coef = np.linalg.lstsq(A, warped[::k, ::k].reshape(-1), rcond=None)[0]
+    use = inside[::k, ::k] > 0.999  # the image's border is no black square
+    A = np.stack([np.ones_like(t), t, t * x, t * y], axis=-1)[use]
+    coef = np.linalg.lstsq(A, warped[::k, ::k][use], rcond=None)[0]
     y, x = np.mgrid[0:h, 0:w].astype(np.float32)
     gain = coef[1] + coef[2] * (2.0 * x / (w - 1) - 1.0) + coef[3] * (2.0 * y / (h - 1) - 1.0)
     return np.ascontiguousarray(tpl * gain, np.float32)
