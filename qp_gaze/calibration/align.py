@@ -60,12 +60,14 @@ MAX_SHIFT_SQUARES = 0.15
 
 
 SHADING_STEP = 2  # every 2nd row and column of the template enters the shading fit
+SHADING_EDGE_PX = 2  # the shading fit keeps this far from the squares' edges [template px]
 
 
 def shaded(tpl: np.ndarray, gray: np.ndarray, H: np.ndarray) -> np.ndarray:
     """The template ``tpl`` (float32, 0 black … 255 white) under the image's illumination:
     T(p)·(g₀ + g₁·x + g₂·y), the gain field least-squares fitted to I(H·p) ≈ b + T(p)·g(p)
-    over the template's pixels that H puts inside the image (``gray``: the image; H: image ←
+    over the template's pixels that H puts inside the image, ``SHADING_EDGE_PX`` or more from
+    a square's edge — the lighting, not the image's blur (``gray``: the image; H: image ←
     template, the ECC warp; x, y ∈ [−1, 1] across the template). ECC is blind to the field's
     overall scale; a blank image gives g ≈ 0, and a template ECC cannot align."""
     h, w = tpl.shape
@@ -76,7 +78,9 @@ def shaded(tpl: np.ndarray, gray: np.ndarray, H: np.ndarray) -> np.ndarray:
     y, x = np.mgrid[0:h:k, 0:w:k].astype(np.float64)
     x, y = 2.0 * x / (w - 1) - 1.0, 2.0 * y / (h - 1) - 1.0
     t = tpl[::k, ::k] / 255.0
-    use = inside[::k, ::k] > 0.999  # the image's border is no black square
+    edge = np.ones((2 * SHADING_EDGE_PX + 1,) * 2, np.uint8)
+    uniform = cv2.erode(tpl, edge) == cv2.dilate(tpl, edge)  # away from the squares' edges
+    use = uniform[::k, ::k] & (inside[::k, ::k] > 0.999)  # the image's border is not black
     A = np.stack([np.ones_like(t), t, t * x, t * y], axis=-1)[use]
     coef = np.linalg.lstsq(A, warped[::k, ::k][use], rcond=None)[0]
     y, x = np.mgrid[0:h, 0:w].astype(np.float32)
