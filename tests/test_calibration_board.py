@@ -80,33 +80,41 @@ def test_board_renders_where_it_is_and_is_numbered_from_its_black_corner(head, r
         assert not raw.aligned and raw.uv == pytest.approx(corners.uv, abs=0.25)
 
 
-@pytest.mark.parametrize("case", ["brighter along x", "brighter along y", "off the edge"])
+UNEVEN = {  # case: camera, board in the camera (optical frame), image axis made brighter
+    "brighter along x": ("left_narrow", (rot_z(0.17) @ FACING @ rot_x(0.4), [0.004, 0, 0.55]), 1),
+    "brighter along y": ("left_narrow", (rot_z(0.17) @ FACING @ rot_x(0.4), [0.004, 0, 0.55]), 0),
+    "off the edge": ("left_narrow", (FACING @ rot_x(0.3), [0.05, 0.03, 0.55]), None),
+    "small in a wide image": ("left_wide", (rot_z(0.17) @ FACING @ rot_x(0.4), [0.004, 0, 0.6]), 0),
+}
+
+
+@pytest.mark.parametrize("case", list(UNEVEN))
 def test_a_board_lit_unevenly_or_cut_by_the_edge_is_aligned_as_well(head, case):
     """The scene's lights make a board ≈ 0.5 % brighter per 100 px down a narrow image, which
     against a flat template put the narrow principal points 0.5 px off (align.py, Shading).
-    A render made 5 % brighter per 100 px along x or y, and a card that runs out of the image
-    (its white border and the edge of the template beyond the right and bottom edges, which
-    the shading fit must not take for black): every corner within 0.01 px of the truth (flat
-    template: 0.026–0.037 px; the fit over the pixels outside the image: 0.09 px)."""
+    Renders made 5 % brighter per 100 px along x or y (in a narrow image, and in a wide one
+    where the board's squares are 11 px), and a card that runs out of the image (its border
+    and the template's edge beyond the right and bottom edges, which the shading fit must not
+    take for black): every corner within 0.011 px of the truth (0.004–0.008 px; a flat
+    template: 0.015–0.037 px; the shading fitted over the pixels outside the image: 0.09 px,
+    and across the squares' edges, in the wide image: 0.014 px)."""
     model, sim = head
     q = np.zeros(model.n_joints)
     sim.reset(q)
-    cam = "left_narrow"
-    T_cb = ((FACING @ rot_x(0.3), np.array([0.05, 0.03, 0.55])) if case == "off the edge" else
-            (rot_z(0.17) @ FACING @ rot_x(0.4), np.array([0.004, 0.0, 0.55])))
-    pose = compose(sim.camera_pose(cam), T_cb)
+    cam, (R, p), axis = UNEVEN[case]
+    pose = compose(sim.camera_pose(cam), (R, np.array(p, float)))
     img = SimRig(sim).images(Shot("board", 0, q, (cam,), pose))[cam].astype(float)
-    if case != "off the edge":
-        axis = 1 if case.endswith("x") else 0  # image axis: 1 columns (x), 0 rows (y)
+    if axis is not None:  # image axis: 0 rows (y), 1 columns (x)
         ramp = 1.0 + 0.05 * (np.indices(img.shape[:2])[axis] - img.shape[axis] / 2) / 100
         img = img * ramp[..., None]
-    corners = detect(np.clip(np.round(img), 0, 255).astype(np.uint8), BOARD)
+    corners = detect(np.clip(np.round(img), 0, 255).astype(np.uint8), BOARD,
+                     16.0 if "wide" in cam else None)
     assert corners is not None and corners.aligned
     truth = _truth(sim, cam, pose)
     if case == "off the edge":
         assert truth[:, 0].max() > 600 and truth[:, 1].max() > 400  # near both edges
     err = np.linalg.norm(corners.uv - truth, axis=1)
-    assert err.max() < 0.01, err.max()
+    assert err.max() < 0.011, err.max()
 
 
 def test_an_alignment_that_moved_the_grid_or_found_no_board_is_refused(head):
