@@ -13,18 +13,21 @@ corners).
 **Shading.** ECC's photometric model is one gain and one offset for the whole template, but a
 lit board is not evenly bright: the scene's spotlights make the white squares of a narrow
 view ≈ 0.5 % brighter per 100 px down the image (218 → 220 grey levels across the board).
-Against a flat template that gradient pulls the homography towards a keystone of the same
-sign in every view — the signature of a camera turned about its x axis with its principal
-point moved the other way, which a 22° camera's calibration cannot tell from a true one: it
-put the narrow cameras' cy +0.4–0.6 px off in every head (ideal renders with the same
-gradient imposed: +0.43 px; without it: −0.02 px), and their focal lengths 0.03–0.04 %.
-So the template is shaded first (:func:`shaded`): the image warped back onto the template
-through the start's H, I(H·p), is fitted by least squares as b + T(p)·(g₀ + g₁·x + g₂·y)
-(T ∈ [0, 1] the template, x, y ∈ [−1, 1] across it; a linear gain field: a quadratic one
-fitted the blur as well: 1.5–2 times the corner error), and ECC aligns T·g. On the same
-renders: cy within 0.03 px, focal lengths within 0.01 %; the lights switched off instead gave
-the same. The start's H (SB's corners, ≈ 0.03 px) is close enough for a smooth field: fitted
-again after the alignment, it changed nothing.
+Against a flat template that gradient pulls the homography into a keystone of the same sign
+in every view (h₃₂ ≈ 3·10⁻⁴ in normalised coordinates: 0.002 px at a corner) — what a camera
+turned about its x axis with its principal point moved the other way by f·h₃₂ ≈ 0.5 px
+looks like, which a 22° camera's calibration cannot tell apart: it put the narrow cameras'
+cy +0.4–0.6 px off in every head and their focal lengths 0.03–0.04 %. (The same views,
+left_narrow of head 0: ideal area-sampled renders, cy −0.02 px; the same with the gradient
+imposed, +0.43 px; MuJoCo with the spotlights off, +0.03 px; 38 of its 40 views pulled cy
+the same way.) So the template is shaded first (:func:`shaded`): the image warped back onto the
+template through the start's H, I(H·p), is fitted by least squares as b + T(p)·(g₀ + g₁·x +
+g₂·y) (T ∈ [0, 1] the template, x, y ∈ [−1, 1] across it) over the pixels that lie inside
+the image (a card running off the edge: read as black there, one head's cy went 4.5 px
+off) and ``SHADING_EDGE_PX`` from the squares' edges (across them the gain fits the blur:
+the wide cameras' focal lengths moved 0.05 %), and ECC aligns T·g. A quadratic gain field
+was worse (1.5–2 times the corner error). The start's H (SB's corners, ≈ 0.03 px) is close
+enough for a smooth field: fitted again after the alignment, it changed nothing.
 
 Measured on MuJoCo renders of one head (140 images, every kind of view of ``qp-gaze
 calibrate``), corner error against the true projection, RMS per image, mean: narrow cameras
