@@ -41,7 +41,7 @@ def calibrated(tmp_path_factory):
 def test_simulated_head_is_calibrated_within_tolerance(calibrated):
     """12 views per stage and eye (the default 20 does better; see the README): the issue's
     targets, the principal points well inside theirs (0.5 px): within 0.3 px, narrow cameras
-    too (≈ 0.1 px; 0.56–0.67 px when the alignment's template was not shaded like the lit
+    too (0.04–0.14 px; 0.56–0.67 px when the alignment's template was not shaded like the lit
     board, calibration/align.py)."""
     out, _, s = calibrated
     assert (out / "calibration.yaml").is_file() and (out / "report.md").is_file()
