@@ -60,8 +60,6 @@ GAUSS_FILTER_PX = 1  # ECC's smoothing of both images (odd; 1: none)
 CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 60, 1e-7)
 MIN_CORRELATION = 0.8
 MAX_SHIFT_SQUARES = 0.15
-
-
 SHADING_STEP = 2  # every 2nd row and column of the template enters the shading fit
 SHADING_EDGE_PX = 2  # the shading fit keeps this far from the squares' edges [template px]
 
