@@ -89,6 +89,10 @@ def served(tmp_path_factory):
         os.kill(first.pid, signal.SIGKILL)  # 5. kill -9 the controller
         first.wait(30)
         robot.wait_for("hold: watchdog", 60, after=killed)
+        # the line is printed at the physics step that holds; the log's next row comes at
+        # the next control tick: let the robot hold a while (real-time paced) before Ctrl-C,
+        # so that the log shows what it did after the hold (a race seen once: no row after)
+        time.sleep(0.5)
         robot.p.send_signal(signal.SIGINT)
         rec["robot_code"] = robot.wait()
         rec["robot_text"] = robot.text()
