@@ -462,13 +462,17 @@ class Compare:
         first = kind == next(iter(self.KINDS))
         return (2 if first else 1) if self.quick else (100 if first else 20)
 
+    # the model-error study's perception sources: overrides on top of the study's
+    MODEL_ERROR_SOURCES: ClassVar[dict[str, list[str]]] = {
+        "wide stereo (projected)": [], "true position": ["perception.mode=truth"],
+        "foveal (projected)": ["perception.foveal=true"]}
+
     def model_errors(self) -> None:
         base = ["perception.mode=projected", "perception.pixel_noise_px=0.0",
                 "scenario.dwell_s=1.5", "run.duration_s=7.5", "run.settle_s=1.0"]
         if self.quick:
             base += ["scenario.dwell_s=1.2", "run.duration_s=6.0"]
-        sources = {"wide stereo (projected)": [], "true position": ["perception.mode=truth"],
-                   "foveal (projected)": ["perception.foveal=true"]}
+        sources = self.MODEL_ERROR_SOURCES
         runs = [(kind, src, seed, *prepare(TASKS / "distance_sweep.yaml",
                                            [*CLOSED_LOOP, *base, *errors, *more,
                                             f"model_errors.seed={seed}"], mode="qp"))
@@ -783,7 +787,8 @@ class Compare:
                 "far_targets": 6, "saccades": 1,
                 "moving_base": 7 + (8 if self.quick else 2 * len(self.LATENCIES_MS)
                                     + len(self.GYRO_NOISE)),
-                "model_errors": 2 * sum(self._heads(k) for k in self.KINDS),
+                "model_errors": len(self.MODEL_ERROR_SOURCES)
+                * sum(self._heads(k) for k in self.KINDS),
                 "calibration": self.n_heads}
         total = sum(runs[k] for k in self.only)
         self._bar = tqdm(total=total, unit="run", desc="compare", disable=not self.progress)
