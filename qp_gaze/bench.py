@@ -429,10 +429,12 @@ def benchmark(ticks: int = 3000, warmup: int = 300, overrides: list[str] = ()) -
     model = build(_cfg(), mode="pinv", sim="kinematic").model
     i = model.index("head_pitch")
     q_pitch = states["q"][:, i]
-    at_limit = int(np.sum((q_pitch > model.upper[i] - 1e-3) | (q_pitch < model.lower[i] + 1e-3)))
+    # the braking bound stops a joint its stop margin inside a limit: count the ticks there
+    stop = model.stop_margin[i] + 1e-3
+    at_limit = int(np.sum((q_pitch > model.upper[i] - stop) | (q_pitch < model.lower[i] + stop)))
     return {"ticks": ticks, "warmup": warmup, "scenario": {"file": str(TASK_FILE.name),
                                                           "overrides": [*OVERRIDES, *EXTRA]},
-            "ticks_with_head_pitch_within_1mrad_of_limit": at_limit,
+            "ticks_with_head_pitch_within_1mrad_of_its_stop": at_limit,
             "machine": machine(), "results": rows,
             "sections_us": {f"qp · {sv}": sections(states, sv, warmup) for sv in QP_SOLVERS},
             "strict_worst": [strict_worst(ticks, sv, window) for sv in STRICT_SOLVERS
@@ -636,9 +638,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"qp-gaze: error: {exc}", file=sys.stderr)
         return 2
     m = report["machine"]
-    at_limit = report["ticks_with_head_pitch_within_1mrad_of_limit"]
+    at_limit = report["ticks_with_head_pitch_within_1mrad_of_its_stop"]
     print(f"{report['ticks']} ticks per variant, tasks/nodding.yaml with the head-pitch limit "
-          f"±0.2 rad and the vertical sinusoid ({at_limit} ticks at the limit)"
+          f"±0.2 rad and the vertical sinusoid ({at_limit} ticks at its stop, the stop margin "
+          "inside the limit)"
           + (f", --set {' '.join(args.overrides)}" if args.overrides else ""))
     print(f"machine: {m['cpu']}, {m['cores']} cores, {m['platform']}, Python {m['python']}, "
           f"numpy {m['numpy']}, osqp {m['osqp']}, daqp {m['daqp']}, proxsuite {m['proxsuite']}, "
