@@ -6,6 +6,8 @@ import math
 import os
 import re
 import signal
+import subprocess
+import sys
 import threading
 import time
 
@@ -191,3 +193,30 @@ def test_bad_or_stale_joint_states_make_the_controller_hold(tmp_path, phase):
     assert spy.between(t1, math.inf) > 0  # and went on
     assert spy.between(-math.inf, t0) > 0
     assert spy.finite  # no NaN ever reached the command topic
+
+
+@pytest.mark.parametrize("mode", ["pinv", "qp strict"])
+def test_warm_up_loads_the_far_target_kernels_before_the_robot_clock_matters(mode):
+    """The first target beyond the virtual links' reach must not load numba kernels inside a
+    tick of the robot's loop: fit.warm_up steps a far target too. In a fresh process (numba's
+    dispatchers are process-wide: another test may have loaded them already)."""
+    code = f"""
+import numpy as np
+from qp_gaze.config import load_config
+from qp_gaze.resources import TASKS
+from qp_gaze.ros2 import fit
+from qp_gaze.system import build
+from qp_gaze.tasks import gaze
+extra = ["controller.qp.priority=strict"] if "{mode}" == "qp strict" else []
+s = build(load_config(TASKS / "default.yaml", ["sim.kind=kinematic", "perception.mode=truth",
+                                               *extra]), mode="{mode.split()[0]}")
+fit.warm_up(s)
+print(len(gaze.pull_back.signatures), len(gaze.far_rows.signatures),
+      len(gaze.pull_back_rows.signatures))
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True).stdout.split()
+    counts = [int(x) for x in out[-3:]]
+    # the Python path (pinv, strict priority): pull_back, then far_rows (the compiled soft
+    # tick carries its pulled-back rows inside its kernel: loaded with the first tick anyway)
+    assert counts[0] > 0 and counts[1] > 0, counts

@@ -63,12 +63,19 @@ class RobotClockScenario:
 
 def warm_up(system: Any) -> None:
     """Compile what the first tick would compile (numba: the controller's kernels, the safety
-    layer; seconds) before the robot's clock matters; the controller is reset after."""
+    layer; seconds) before the robot's clock matters; the controller is reset after. A target
+    100 m out too: the first target beyond the virtual links' reach would otherwise load the
+    pulled-back task's kernels then (5–15 ms in one tick, ≈ 0.3 s with a stale cache)."""
     from qp_gaze.kernels.safety import count_beyond, safety_layer
     from qp_gaze.loop import VIOLATION_TOL
 
     m, q = system.model, system.q0.copy()
-    system.controller.step(q, system.perception.rest_point, np.zeros(3), 0.0)
+    near = system.perception.rest_point
+    m.update(q)
+    eyes = np.mean([m.camera_pose(e.narrow)[1] for e in m.eyes], axis=0)
+    far = near + 100.0 * (near - eyes) / np.linalg.norm(near - eyes)
+    for target in (near, far):
+        system.controller.step(q, target, np.zeros(3), 0.0)
     system.controller.reset()
     dt = 1.0 / system.cfg.controller.rate_hz
     safety_layer(q, np.zeros(m.nq), m.lower, m.upper, m.velocity_limit, m.deceleration_limit,
