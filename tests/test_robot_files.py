@@ -327,6 +327,23 @@ def test_qp_gaze_yaml_intrinsics_are_the_mjcf_cameras(models):
         assert (c["cx"], c["cy"]) == (w / 2, h / 2), name
 
 
+def _joint_mass_matrices(m, d, names: list[str], seed: int):
+    """|M| over the joints ``names`` (their mass matrix's entries' magnitudes) in N_SAMPLES
+    configurations drawn uniformly inside the joint ranges (seeded apart from the
+    generator's samples)."""
+    rng = np.random.default_rng(seed)
+    dof = np.array([m.joint(n).dofadr[0] for n in names])
+    M = np.zeros((m.nv, m.nv))
+    for _ in range(N_SAMPLES):
+        d.qpos[:] = m.qpos0
+        for n in names:
+            j = m.joint(n).id
+            d.qpos[m.jnt_qposadr[j]] = rng.uniform(*m.jnt_range[j])
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, M)
+        yield np.abs(M[np.ix_(dof, dof)])
+
+
 def test_qp_gaze_yaml_servo_figures_are_the_mjcf_servos(models):
     """The braking deceleration a of qp_gaze.yaml is what the MJCF's servos can give all at
     once: in every configuration (sampled here apart from the generator's samples) each joint's
@@ -343,17 +360,9 @@ def test_qp_gaze_yaml_servo_figures_are_the_mjcf_servos(models):
     speed = np.array([m.actuator(f"{n}_vel").ctrlrange[1] for n in names])
     effort = np.array([m.jnt_actfrcrange[m.joint(n).id, 1] for n in names]) - \
         m.dof_damping[dof] * speed
-    rng = np.random.default_rng(11)
-    M = np.zeros((m.nv, m.nv))
     need = np.zeros(len(names))
-    for _ in range(N_SAMPLES):
-        d.qpos[:] = m.qpos0
-        for n in names:
-            j = m.joint(n).id
-            d.qpos[m.jnt_qposadr[j]] = rng.uniform(*m.jnt_range[j])
-        mujoco.mj_forward(m, d)
-        mujoco.mj_fullM(m, d, M)
-        need = np.maximum(need, np.abs(M[np.ix_(dof, dof)]) @ a)
+    for A in _joint_mass_matrices(m, d, names, seed=11):
+        need = np.maximum(need, A @ a)
     assert np.all(need <= effort * 1.001), (need, effort)
     assert np.max(need / effort) >= 0.97
     for n, j in zip(names, dof, strict=True):
@@ -378,17 +387,8 @@ def test_qp_gaze_yaml_servo_deflections_cover_the_coupling_torques(models):
     kp = np.array([float(m.actuator(f"{n}_pos").gainprm[0]) for n in names])
     c = np.array([float(m.actuator(f"{n}_vel").gainprm[0]) for n in names]) + m.dof_damping[dof]
     figure = np.array([robot["servo_deflection_rad"][n] for n in names])
-    rng = np.random.default_rng(12)
-    M = np.zeros((m.nv, m.nv))
     worst = np.zeros(len(names))
-    for _ in range(N_SAMPLES):
-        d.qpos[:] = m.qpos0
-        for n in names:
-            j = m.joint(n).id
-            d.qpos[m.jnt_qposadr[j]] = rng.uniform(*m.jnt_range[j])
-        mujoco.mj_forward(m, d)
-        mujoco.mj_fullM(m, d, M)
-        A = np.abs(M[np.ix_(dof, dof)])
+    for A in _joint_mass_matrices(m, d, names, seed=12):
         torque = A @ a - np.diag(A) * a
         zeta = c / (2.0 * np.sqrt(kp * np.diag(A)))
         r = np.array([math.exp(-math.pi * z / math.sqrt(1.0 - z * z)) if z < 1.0 else 0.0
