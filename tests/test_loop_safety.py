@@ -10,6 +10,9 @@ import pytest
 from qp_gaze.loop import Loop
 from tests.conftest import KINEMATIC, TASKS, make_system
 
+# a target below a tight head-pitch limit: every controller is driven into it
+TIGHT_PITCH = ["limits.position_rad.head_pitch=[-0.05,0.05]", "scenario.position_m=[1.0,0.0,0.9]"]
+
 
 def test_non_finite_estimate_holds_the_last_good_one():
     s = make_system(overrides=list(KINEMATIC), mode="qp")
@@ -40,8 +43,7 @@ def test_non_finite_estimate_holds_the_last_good_one():
 
 
 def test_safety_layer_clips_a_controller_that_ignores_the_limits():
-    s = make_system(overrides=[*KINEMATIC, "limits.position_rad.head_pitch=[-0.05,0.05]",
-                               "scenario.position_m=[1.0,0.0,0.9]"], mode="pinv")
+    s = make_system(overrides=[*KINEMATIC, *TIGHT_PITCH], mode="pinv")
     loop = Loop(s)
     for _ in range(300):
         loop.tick()
@@ -118,8 +120,7 @@ def test_what_the_kinematic_sim_receives_is_inside_the_bounds():
     """Spy on sim.step: a controller that ignores the limits (pinv, target below a tight
     head-pitch limit) asks past them, and what reaches the sim is inside the velocity, position,
     braking and rate bounds all the same — the loop's counters are not the check."""
-    s = make_system(overrides=[*KINEMATIC, "limits.position_rad.head_pitch=[-0.05,0.05]",
-                               "scenario.position_m=[1.0,0.0,0.9]"], mode="pinv")
+    s = make_system(overrides=[*KINEMATIC, *TIGHT_PITCH], mode="pinv")
     loop = Loop(s)
     calls = _spy_on_sim(loop)
     for _ in range(200):
@@ -134,8 +135,7 @@ def test_what_mujoco_receives_is_inside_the_bounds_and_the_joints_stop_at_their_
     joints do not overshoot a limit by more than 1 mrad although pinv drives the head pitch into
     its limit at full speed."""
     s = make_system(overrides=["sim.kind=mujoco", "perception.mode=truth",
-                               "limits.position_rad.head_pitch=[-0.05,0.05]",
-                               "scenario.position_m=[1.0,0.0,0.9]"], mode="pinv")
+                               *TIGHT_PITCH], mode="pinv")
     loop = Loop(s)
     calls = _spy_on_sim(loop)
     sim, m, n = s.sim, s.model, s.model.n_joints
@@ -176,8 +176,7 @@ def test_the_qp_asks_nothing_past_a_limit_where_its_bounds_bind():
     """qp where pinv asks past the head-pitch limit: its bounds bind (commands at a bound) and
     its solver's raw answers never ask past a limit (a QP solved with loose bounds and clipped
     into them would)."""
-    s = make_system(overrides=[*KINEMATIC, "limits.position_rad.head_pitch=[-0.05,0.05]",
-                               "scenario.position_m=[1.0,0.0,0.9]"], mode="qp")
+    s = make_system(overrides=[*KINEMATIC, *TIGHT_PITCH], mode="qp")
     loop = Loop(s)
     calls = _spy_on_sim(loop)
     for _ in range(200):
@@ -209,8 +208,7 @@ def test_a_joint_driven_into_its_limit_stops_its_stop_margin_inside(mode):
     larger (head pitch: 2.26 mrad): the kinematic head pitch, driven at a target below its
     tight limit, comes to rest that far inside it, not on it — whatever the controller (qp
     and placo by their own bounds, pinv by the safety layer)."""
-    s = make_system(overrides=[*KINEMATIC, "limits.position_rad.head_pitch=[-0.05,0.05]",
-                               "scenario.position_m=[1.0,0.0,0.9]"], mode=mode)
+    s = make_system(overrides=[*KINEMATIC, *TIGHT_PITCH], mode=mode)
     i = s.model.index("head_pitch")
     margin = s.model.stop_margin[i]
     deflection = s.cfg.robot.servo_deflection_rad["head_pitch"]
