@@ -98,20 +98,19 @@ def disparity_floor_px(cfg: Config, truth: Any, points_w: np.ndarray) -> float:
     for both eyes). Evaluated at rest (the sweep's points are straight ahead). NaN for a head
     without two parallel-pan eyes. ``truth``: the head's perfect calibration.
     """
-    from qp_gaze.calibration.apply import centre_ray, pan_axes
+    from qp_gaze.calibration.apply import pan_axes, vertical_disparity_rad
 
     m = HeadModel.from_config(cfg.robot, cfg.limits, calibration=truth)
     text = truth.apply_to_urdf(Path(cfg.robot.urdf).read_text(encoding="utf-8"),
                                list(m.joint_names))
-    axes = pan_axes(text, [(e.name, e.narrow) for e in m.eyes])
-    if axes is None:
+    eyes = [(e.name, e.narrow) for e in m.eyes]
+    axes = pan_axes(text, eyes)
+    have = vertical_disparity_rad(text, eyes, m.cameras)  # e_R − e_L (angles: any frame)
+    if axes is None or have is None:
         return float("nan")
     m.update(m.rest)
     poses = [m.camera_pose(e.narrow) for e in m.eyes]
     a = [R @ ax for (R, _), ax in zip(poses, axes, strict=True)]
-    rays = [R @ np.array(centre_ray(m.cameras[e.narrow]))
-            for (R, _), e in zip(poses, m.eyes, strict=True)]
-    have = [float(np.arcsin(np.clip(r @ ax, -1.0, 1.0))) for r, ax in zip(rays, a, strict=True)]
     fy = float(np.mean([m.cameras[e.narrow].fy for e in m.eyes]))
     worst = 0.0
     for P in np.atleast_2d(points_w):
@@ -119,7 +118,7 @@ def disparity_floor_px(cfg: Config, truth: Any, points_w: np.ndarray) -> float:
         for (_, c), ax in zip(poses, a, strict=True):
             v = P - c
             need.append(float(np.arcsin(np.clip(ax @ v / np.linalg.norm(v), -1.0, 1.0))))
-        delta = (have[1] - have[0]) - (need[1] - need[0])
+        delta = have - (need[1] - need[0])
         worst = max(worst, fy * float(np.tan(abs(delta) / 2.0)))
     return worst
 
