@@ -14,8 +14,10 @@ before (``NUMBA_CACHE_DIR`` if set, else the package's ``__pycache__`` if writab
 user's cache folder). :func:`install` puts the stamping locators in front of numba's; it must
 run before any kernel is decorated: importing this module does it, and ``qp_gaze/__init__.py``
 imports it first. Kernels outside
-the package (the generated soft-tick module: :mod:`qp_gaze.kernels.soft_tick`, whose file name
-already hashes its dependencies) keep numba's own stamp.
+the package keep numba's own stamp — the generated soft-tick module
+(:mod:`qp_gaze.kernels.soft_tick`, whose file name already hashes its dependencies) when it had
+to be written to the user's cache; written under the package's ``__pycache__`` (where it can
+be) it is inside the tree and stamped like the rest.
 """
 
 from __future__ import annotations

@@ -233,8 +233,7 @@ class Loop:
             # the disturbance obeys the same safety layer (it drives a real joint)
             qdot[i] = min(max(nod.velocity(self.q[i], t), lb[i]), ub[i])
         self.stats.limit_violations += violations
-        self.stats.sent_beyond_limits += count_beyond(self.q, qdot, m.lower, m.upper, self.dt,
-                                                      VIOLATION_TOL)
+        self.stats.sent_beyond_limits += self._beyond_limits(qdot)
         self.stats.max_overshoot = max(self.stats.max_overshoot, overshoot)
         self.stats.rate_limited += rate_limited
         self.stats.ticks += 1

@@ -51,7 +51,7 @@ from numba import njit
 
 from qp_gaze.kernels import box_qp, chain, osqp_c, safety
 from qp_gaze.kernels.chain import Chain, tips_jacobian
-from qp_gaze.kernels.safety import velocity_bounds, window
+from qp_gaze.kernels.safety import rate_window, velocity_bounds
 from qp_gaze.model import HeadModel
 from qp_gaze.tasks import BOUNDS, JOINT, POINT, Task, TaskSet, gaze
 from qp_gaze.tasks.base import N_SIGNALS, S_R, S_RDOT, S_T, S_TWIST
@@ -133,8 +133,7 @@ def prepare(q, r, rdot, t, dt, ki, kf, ws) -> int:
     velocity_bounds(q, const[0], const[1], const[2], const[5], const[6], const[7], dt,
                     bounds[0], bounds[1])
     prev = ws[ki[_WPREV]:ki[_WPREV] + q.shape[0]]
-    for i in range(q.shape[0]):  # (no window where prev is NaN)
-        bounds[0, i], bounds[1, i] = window(prev[i], const[5, i], dt, bounds[0, i], bounds[1, i])
+    rate_window(prev, const[5], dt, bounds[0], bounds[1])  # (no window where prev is NaN)
     return 0
 
 

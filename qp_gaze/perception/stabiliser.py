@@ -50,7 +50,6 @@ class Stabiliser:
         self.hold_on_loss = hold_on_loss  # also when perception has lost the target (a moving
         # base; on a fixed base a lost target sends the head back to rest)
         self.point: np.ndarray | None = None  # the fixated point, base frame [m]
-        self.active = False  # holding from the IMU alone
         self._twist: np.ndarray | None = None  # the last tick's
 
     def reference(self, status: str, r: np.ndarray, rdot: np.ndarray, twist: np.ndarray,
@@ -73,7 +72,7 @@ class Stabiliser:
         prev = self._twist if self._twist is not None else twist
         self._twist = twist
         if status not in NO_TARGET:
-            self.point, self.active = r, False  # (r is not written afterwards)
+            self.point = r  # (r is not written afterwards)
             return r, rdot, status
         if self.point is None:
             return r, rdot, "lost"
@@ -84,8 +83,4 @@ class Stabiliser:
         new = rotate(self.point - half_v, -mid[3:] * dt) - half_v
         if np.isfinite(new).all():  # a non-finite reading: hold the point where it was
             self.point = new
-        self.active = True
         return self.point.copy(), np.zeros(3), "stabilised"
-
-    def reset(self) -> None:
-        self.point, self.active, self._twist = None, False, None
