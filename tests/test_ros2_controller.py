@@ -196,7 +196,7 @@ def test_bad_or_stale_joint_states_make_the_controller_hold(tmp_path, phase):
 
 
 @pytest.mark.parametrize("mode", ["pinv", "qp strict"])
-def test_warm_up_loads_the_far_target_kernels_before_the_robot_clock_matters(mode):
+def test_warm_up_loads_the_first_ticks_kernels_before_the_robot_clock_matters(mode):
     """The first target beyond the virtual links' reach must not load numba kernels inside a
     tick of the robot's loop: fit.warm_up steps a far target too. In a fresh process (numba's
     dispatchers are process-wide: another test may have loaded them already)."""
@@ -211,12 +211,14 @@ extra = ["controller.qp.priority=strict"] if "{mode}" == "qp strict" else []
 s = build(load_config(TASKS / "default.yaml", ["sim.kind=kinematic", "perception.mode=truth",
                                                *extra]), mode="{mode.split()[0]}")
 fit.warm_up(s)
-print(len(gaze.pull_back.signatures), len(gaze.far_rows.signatures),
-      len(gaze.pull_back_rows.signatures))
+from qp_gaze.kernels import safety
+print(len(safety.count_outside.signatures), len(gaze.pull_back.signatures),
+      len(gaze.far_rows.signatures))
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120, check=True).stdout.split()
     counts = [int(x) for x in out[-3:]]
-    # the Python path (pinv, strict priority): pull_back, then far_rows (the compiled soft
-    # tick carries its pulled-back rows inside its kernel: loaded with the first tick anyway)
-    assert counts[0] > 0 and counts[1] > 0, counts
+    # the loop's "asked" count, and the Python path (pinv, strict priority): pull_back, then
+    # far_rows (the compiled soft tick carries its pulled-back rows inside its kernel: loaded
+    # with the first tick anyway)
+    assert counts[0] > 0 and counts[1] > 0 and counts[2] > 0, counts

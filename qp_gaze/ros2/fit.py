@@ -66,13 +66,13 @@ def warm_up(system: Any) -> None:
     layer; seconds) before the robot's clock matters; the controller is reset after. A target
     100 m out too: the first target beyond the virtual links' reach would otherwise load the
     pulled-back task's kernels then (5–15 ms in one tick, ≈ 0.3 s with a stale cache)."""
-    from qp_gaze.kernels.safety import count_beyond, safety_layer
-    from qp_gaze.loop import VIOLATION_TOL
+    from qp_gaze.kernels.safety import count_beyond, count_outside, safety_layer
+    from qp_gaze.loop import ASKED_TOL, VIOLATION_TOL, _all_finite
 
     m, q = system.model, system.q0.copy()
     near = system.perception.rest_point
     m.update(q)
-    eyes = np.mean([m.camera_pose(e.narrow)[1] for e in m.eyes], axis=0)
+    eyes = m.eye_points()[0].mean(axis=0)  # the narrow cameras' centres
     far = near + 100.0 * (near - eyes) / np.linalg.norm(near - eyes)
     for target in (near, far):
         system.controller.step(q, target, np.zeros(3), 0.0)
@@ -82,6 +82,10 @@ def warm_up(system: Any) -> None:
                  m.servo_lag, m.stop_margin, dt, m.n_joints, np.zeros(m.nq),
                  *np.empty((3, m.nq)))
     count_beyond(q, np.zeros(m.nq), m.lower, m.upper, dt, VIOLATION_TOL)
+    zero = np.zeros(m.nq)
+    if _all_finite(zero, zero):  # the loop's "asked" count, as in Loop.tick
+        count_outside(q, zero, m.lower, m.upper, m.velocity_limit, m.deceleration_limit,
+                      m.servo_lag, m.stop_margin, dt, ASKED_TOL, *np.empty((2, m.nq)))
 
 
 def connect(system: Any) -> Ros2Robot:
