@@ -289,8 +289,8 @@ STRICT_SOLVERS = ("osqp", "daqp", "proxsuite")
 
 
 def hostile_targets(eye: np.ndarray, ticks: int, seed: int = 4):
-    """The targets (r, ṙ) of tests/test_controllers.py's limit test: a new one every tick, in
-    turn in front, behind the head, inside it and 100 m away."""
+    """Hostile targets (r, ṙ), a new one every tick, in turn in front, behind the head,
+    inside it and 100 m away (also tests/test_controllers.py's limit test)."""
     rng = np.random.default_rng(seed)
     for k in range(ticks):
         kind = k % 4

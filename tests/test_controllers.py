@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from qp_gaze.bench import hostile_targets
 from qp_gaze.controllers.qp import WEAK_SIGMA
 from qp_gaze.loop import Loop
 from qp_gaze.tasks import TickState
@@ -97,20 +98,10 @@ def test_qp_never_leaves_the_limits(solver, priority, ticks, window):
                                                    "tasks.nodding.mode=secondary"], mode="qp")
     loop = Loop(s)
     m = s.model
-    rng = np.random.default_rng(4)
-    eye = m.tips()[:3]
-    for k in range(ticks):
-        kind = k % 4
-        if kind == 0:
-            r = eye + rng.uniform([0.3, -1, -1], [4, 1, 1])  # reachable, in front
-        elif kind == 1:
-            r = eye + rng.uniform([-3, -1, -1], [-0.3, 1, 1])  # behind the head
-        elif kind == 2:
-            r = eye + rng.normal(0, 0.03, 3)  # inside the head
-        else:
-            r = eye + 100.0 * rng.normal(size=3)  # far away
+    # in turn in front, behind the head, inside it and 100 m away (the bench's hostile set)
+    for r, rdot in hostile_targets(m.tips()[:3], ticks):
         q = loop.q.copy()
-        res = s.controller.step(q, r, rng.normal(0, 0.5, 3), loop.t)
+        res = s.controller.step(q, r, rdot, loop.t)
         lb, ub = s.controller.velocity_bounds(q)
         assert np.all(np.isfinite(res.qdot))
         assert np.all(res.qdot >= lb) and np.all(res.qdot <= ub)

@@ -621,13 +621,7 @@ class Session:
         if on == self.use_calibration:
             return
         self.use_calibration = on
-        try:
-            self._load_and_report(self.tasks_path, play=self.playing is not None,
-                                  perception=self.perception_mode)
-        except (QpGazeError, ValueError):
-            self.use_calibration = not on  # the running system is the one before
-            self.show_settings()
-            raise
+        self._reload_or_restore({"use_calibration": not on})  # else the one before runs
         self.message = f"calibration {'applied' if on else 'off'}"
         self.show_settings()
 
